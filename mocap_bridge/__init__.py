@@ -1,0 +1,1 @@
+"""insetnav mocap_bridge."""

@@ -1,0 +1,1 @@
+"""insetnav sim_world."""
