@@ -1,0 +1,113 @@
+"""Static map (walls, round and straight obstacles) and distance helpers.
+
+All lengths are metres, in the world frame (REP-103: x forward/east, y left/north).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_world.errors import InvalidInputError, WorldConfigError
+
+__all__ = [
+    "StaticMap",
+    "disc_clearance_to_map",
+    "make_static_map",
+    "point_segment_distance",
+]
+
+
+@dataclass(frozen=True)
+class StaticMap:
+    """Obstacles that never move.
+
+    circles: (C, 3) float64 [x, y, r] in m, r > 0.
+    segments: (S, 4) float64 [x1, y1, x2, y2] in m (zero thickness).
+    bounds: (xmin, ymin, xmax, ymax) in m; bodies must stay inside.
+    """
+
+    circles: np.ndarray
+    segments: np.ndarray
+    bounds: tuple[float, float, float, float]
+
+
+def make_static_map(
+    bounds: Sequence[float],
+    walls: bool,
+    circles: Sequence[Sequence[float]],
+    segments: Sequence[Sequence[float]],
+) -> StaticMap:
+    """Validate and build a :class:`StaticMap`; ``walls=True`` adds the four bound segments."""
+    b = np.asarray(bounds, dtype=np.float64)
+    if b.shape != (4,) or not np.all(np.isfinite(b)):
+        raise WorldConfigError(f"bounds must be 4 finite numbers, got {bounds!r}")
+    xmin, ymin, xmax, ymax = (float(v) for v in b)
+    if not (xmin < xmax and ymin < ymax):
+        raise WorldConfigError(f"bounds need xmin < xmax and ymin < ymax, got {bounds!r}")
+    c = np.asarray(circles, dtype=np.float64).reshape(-1, 3) if len(circles) else np.empty((0, 3))
+    if c.shape[1] != 3 or not np.all(np.isfinite(c)) or np.any(c[:, 2] <= 0.0):
+        raise WorldConfigError("circles must be finite [x, y, r] with r > 0")
+    s = np.asarray(segments, dtype=np.float64).reshape(-1, 4) if len(segments) else np.empty((0, 4))
+    if s.shape[1] != 4 or not np.all(np.isfinite(s)):
+        raise WorldConfigError("segments must be finite [x1, y1, x2, y2]")
+    if np.any(np.hypot(s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]) <= 0.0):
+        raise WorldConfigError("segments must have non-zero length")
+    if walls:
+        frame = np.array(
+            [
+                [xmin, ymin, xmax, ymin],
+                [xmax, ymin, xmax, ymax],
+                [xmax, ymax, xmin, ymax],
+                [xmin, ymax, xmin, ymin],
+            ]
+        )
+        s = np.vstack([s, frame])
+    c.setflags(write=False)
+    s.setflags(write=False)
+    return StaticMap(circles=c, segments=s, bounds=(xmin, ymin, xmax, ymax))
+
+
+def point_segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Euclidean distance from each point to each segment.
+
+    points: (K, 2) m; segments: (S, 4) m with non-zero length. Returns (K, S) m.
+    """
+    p = _as_points(points)
+    s = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    a = s[None, :, 0:2]
+    e = s[None, :, 2:4] - s[None, :, 0:2]
+    rel = p[:, None, :] - a
+    # projection parameter clamped to the segment; length > 0 guaranteed by make_static_map
+    u = np.clip(np.sum(rel * e, axis=-1) / np.sum(e * e, axis=-1), 0.0, 1.0)
+    foot = a + u[..., None] * e
+    return np.hypot(p[:, None, 0] - foot[..., 0], p[:, None, 1] - foot[..., 1])
+
+
+def disc_clearance_to_map(positions: np.ndarray, radii: np.ndarray, smap: StaticMap) -> np.ndarray:
+    """Surface clearance of discs to the nearest static obstacle.
+
+    positions: (K, 2) m; radii: (K,) m. Returns (K,) m, negative when penetrating,
+    +inf when the map has no obstacles.
+    """
+    p = _as_points(positions)
+    r = np.asarray(radii, dtype=np.float64).reshape(-1)
+    if r.shape[0] != p.shape[0]:
+        raise InvalidInputError(f"radii has {r.shape[0]} entries for {p.shape[0]} positions")
+    best = np.full(p.shape[0], np.inf)
+    if smap.circles.shape[0]:
+        c = smap.circles
+        d = np.hypot(p[:, None, 0] - c[None, :, 0], p[:, None, 1] - c[None, :, 1]) - c[None, :, 2]
+        best = np.minimum(best, d.min(axis=1))
+    if smap.segments.shape[0]:
+        best = np.minimum(best, point_segment_distance(p, smap.segments).min(axis=1))
+    return best - r
+
+
+def _as_points(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise InvalidInputError(f"points must have shape (K, 2), got {p.shape}")
+    return p

@@ -1,0 +1,331 @@
+"""The whole simulated world, stepped at a fixed rate by the node.
+
+Robots and teleoperated humans are unicycles driven by their last command (zeroed once it is
+older than the command timeout); scripted humans walk their waypoints. Sim time is
+``step_index * dt`` (no accumulated rounding), so seeded runs reproduce exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from sim_world.errors import DuplicateBodyError, SimError, UnknownBodyError, WorldConfigError
+from sim_world.geometry import StaticMap, disc_clearance_to_map
+from sim_world.humans import WaypointWalker, waypoint_velocity
+from sim_world.lidar import LidarSpec, cast_scans
+from sim_world.metrics import CollisionEvent, MetricsAccumulator
+from sim_world.physics import clip_commands, unicycle_step, wrap_angle
+
+__all__ = ["BodySpec", "World", "WorldSnapshot"]
+
+BodyKind = Literal["robot", "human"]
+_SPAWN_TRIES = 512
+
+
+@dataclass(frozen=True)
+class BodySpec:
+    """One body. radius m; start (x m, y m, yaw rad); v_max m/s; w_max rad/s; goal (x, y) m.
+
+    ``walker`` scripts a human; a human without one is teleoperated (driven by commands).
+    """
+
+    id: str
+    kind: BodyKind
+    radius: float
+    start: tuple[float, float, float]
+    v_max: float
+    w_max: float
+    goal: tuple[float, float] | None = None
+    goal_tolerance: float = 0.05
+    walker: WaypointWalker | None = None
+
+    def __post_init__(self) -> None:
+        if not self.id:
+            raise WorldConfigError("body id must not be empty")
+        if self.kind not in ("robot", "human"):
+            raise WorldConfigError(f"body {self.id!r}: kind must be robot or human")
+        if not (math.isfinite(self.radius) and self.radius > 0.0):
+            raise WorldConfigError(f"body {self.id!r}: radius must be > 0")
+        if len(self.start) != 3 or not all(math.isfinite(x) for x in self.start):
+            raise WorldConfigError(f"body {self.id!r}: start must be 3 finite numbers")
+        for name, val in (("v_max", self.v_max), ("w_max", self.w_max)):
+            if not (math.isfinite(val) and val >= 0.0):
+                raise WorldConfigError(f"body {self.id!r}: {name} must be finite and >= 0")
+        if self.goal is not None and (
+            len(self.goal) != 2 or not all(math.isfinite(x) for x in self.goal)
+        ):
+            raise WorldConfigError(f"body {self.id!r}: goal must be 2 finite numbers")
+        if not (math.isfinite(self.goal_tolerance) and self.goal_tolerance > 0.0):
+            raise WorldConfigError(f"body {self.id!r}: goal_tolerance must be > 0")
+        if self.walker is not None and self.kind != "human":
+            raise WorldConfigError(f"body {self.id!r}: only humans can have a walker")
+
+
+@dataclass(frozen=True)
+class WorldSnapshot:
+    """State of every body at time t (s). poses (K, 3) [x, y, yaw]; velocities (K, 2) world
+    m/s; speeds (K,) m/s signed along the heading; omegas (K,) rad/s; radii (K,) m."""
+
+    t: float
+    ids: tuple[str, ...]
+    kinds: tuple[str, ...]
+    poses: np.ndarray
+    velocities: np.ndarray
+    speeds: np.ndarray
+    omegas: np.ndarray
+    radii: np.ndarray
+
+
+class World:
+    """Bodies in a static map, a LiDAR per robot, metrics for the robots."""
+
+    def __init__(
+        self,
+        smap: StaticMap,
+        bodies: Sequence[BodySpec],
+        lidar: LidarSpec,
+        physics_hz: float,
+        scan_rate_hz: float,
+        command_timeout_s: float,
+        rng: np.random.Generator,
+        scenario_name: str = "",
+        seed: int = 0,
+    ) -> None:
+        if not (math.isfinite(physics_hz) and physics_hz > 0.0):
+            raise WorldConfigError(f"physics_hz must be > 0, got {physics_hz}")
+        if not (math.isfinite(scan_rate_hz) and 0.0 < scan_rate_hz <= physics_hz):
+            raise WorldConfigError(
+                f"scan_rate_hz must be in (0, physics_hz={physics_hz}], got {scan_rate_hz}"
+            )
+        if not (math.isfinite(command_timeout_s) and command_timeout_s >= 0.0):
+            raise WorldConfigError(f"command_timeout_s must be >= 0, got {command_timeout_s}")
+        self.smap = smap
+        self.lidar = lidar
+        self.dt = 1.0 / physics_hz
+        self.scan_period = 1.0 / scan_rate_hz
+        self.command_timeout_s = command_timeout_s
+        self.step_index = 0
+        self.rejected_commands = 0
+        self._rng = rng
+        self._specs: list[BodySpec] = []
+        self._poses = np.empty((0, 3))
+        self._commands = np.empty((0, 2))  # clipped [v, omega] per body
+        self._stamps = np.empty(0)  # sim time each command was set, -inf: never
+        self._speeds = np.empty(0)
+        self._omegas = np.empty(0)
+        self._velocities = np.empty((0, 2))
+        self._walker_index: dict[str, int] = {}
+        self._scan_phase: dict[str, float] = {}
+        self.metrics = MetricsAccumulator([], np.empty((0, 2)), np.empty(0), scenario_name, seed)
+        for spec in bodies:
+            self.add_body(spec, _account=False)
+        self._account()
+
+    # ---------------------------------------------------------------- bodies
+
+    @property
+    def t(self) -> float:
+        return self.step_index * self.dt
+
+    @property
+    def ids(self) -> list[str]:
+        return [s.id for s in self._specs]
+
+    def spec(self, body_id: str) -> BodySpec:
+        return self._specs[self._index(body_id)]
+
+    def add_body(self, spec: BodySpec, _account: bool = True) -> None:
+        """Add a body at its start pose; raises on an id clash or an occupied/outside start."""
+        if any(s.id == spec.id for s in self._specs):
+            raise DuplicateBodyError(f"body {spec.id!r} already exists")
+        x, y, yaw = spec.start
+        self._check_free(spec.id, x, y, spec.radius)
+        self._specs.append(spec)
+        self._poses = np.vstack([self._poses, [x, y, float(wrap_angle(yaw))]])
+        self._commands = np.vstack([self._commands, [0.0, 0.0]])
+        self._stamps = np.append(self._stamps, -np.inf)
+        self._speeds = np.append(self._speeds, 0.0)
+        self._omegas = np.append(self._omegas, 0.0)
+        self._velocities = np.vstack([self._velocities, [0.0, 0.0]])
+        if spec.walker is not None:
+            self._walker_index[spec.id] = spec.walker.index
+        if spec.kind == "robot":
+            # unsynchronised sensors: each robot's scan instants are offset by its own phase
+            self._scan_phase[spec.id] = float(self._rng.uniform(0.0, self.scan_period))
+            if spec.id not in self.metrics.robot_ids:
+                self.metrics.add_robot(spec.id, spec.goal, spec.goal_tolerance)
+            else:
+                self.metrics.set_goal(spec.id, spec.goal, spec.goal_tolerance)
+
+    def remove_body(self, body_id: str) -> None:
+        """Remove a body; a robot's metrics row is kept."""
+        i = self._index(body_id)
+        del self._specs[i]
+        self._poses = np.delete(self._poses, i, axis=0)
+        self._commands = np.delete(self._commands, i, axis=0)
+        self._velocities = np.delete(self._velocities, i, axis=0)
+        self._stamps = np.delete(self._stamps, i)
+        self._speeds = np.delete(self._speeds, i)
+        self._omegas = np.delete(self._omegas, i)
+        self._walker_index.pop(body_id, None)
+        self._scan_phase.pop(body_id, None)
+
+    def set_goal(self, body_id: str, goal: tuple[float, float] | None) -> None:
+        """Change a robot's goal for the metrics (arrival is judged against it)."""
+        spec = self.spec(body_id)
+        if spec.kind != "robot":
+            raise SimError(f"body {body_id!r} is not a robot")
+        self.metrics.set_goal(body_id, goal, spec.goal_tolerance)
+
+    def free_spawn(self, radius: float, rng: np.random.Generator) -> tuple[float, float, float]:
+        """A free pose in the band within 4 radii of the bounds, facing the centre.
+
+        Free means clear of every body and static obstacle by at least one radius.
+        Raises WorldConfigError when no spot is found.
+        """
+        xmin, ymin, xmax, ymax = self.smap.bounds
+        band = 4.0 * radius
+        lo = np.array([xmin + 1.5 * radius, ymin + 1.5 * radius])
+        hi = np.array([xmax - 1.5 * radius, ymax - 1.5 * radius])
+        if np.any(hi <= lo):
+            raise WorldConfigError(f"world too small to spawn a body of radius {radius}")
+        cand = lo + rng.random((_SPAWN_TRIES, 2)) * (hi - lo)
+        edge = np.minimum.reduce(
+            [cand[:, 0] - xmin, xmax - cand[:, 0], cand[:, 1] - ymin, ymax - cand[:, 1]]
+        )
+        ok = edge <= band
+        ok &= disc_clearance_to_map(cand, np.full(len(cand), radius), self.smap) >= radius
+        if self._specs:
+            r = np.array([s.radius for s in self._specs])
+            gap = np.hypot(
+                cand[:, None, 0] - self._poses[None, :, 0],
+                cand[:, None, 1] - self._poses[None, :, 1],
+            )
+            ok &= np.all(gap - r[None, :] - radius >= radius, axis=1)
+        good = np.flatnonzero(ok)
+        if good.size == 0:
+            raise WorldConfigError(f"no free spawn spot for radius {radius}")
+        x, y = cand[good[0]]
+        cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
+        return float(x), float(y), math.atan2(cy - y, cx - x)
+
+    # ---------------------------------------------------------------- commands and stepping
+
+    def set_command(self, body_id: str, v: float, omega: float) -> None:
+        """Latest command for a driven body, stamped now and clipped to its limits.
+
+        Non-finite values, and commands to a scripted human, are ignored and counted in
+        ``rejected_commands``.
+        """
+        i = self._index(body_id)
+        spec = self._specs[i]
+        if not (math.isfinite(v) and math.isfinite(omega)) or spec.walker is not None:
+            self.rejected_commands += 1
+            return
+        self._commands[i] = clip_commands(
+            np.array([[v, omega]]), np.array([spec.v_max]), np.array([spec.w_max])
+        )[0]
+        self._stamps[i] = self.t
+
+    def step(self) -> list[CollisionEvent]:
+        """Advance one physics step of dt; returns the collisions that started."""
+        dt = self.dt
+        fresh = (self.t - self._stamps) <= self.command_timeout_s
+        cmd = np.where(fresh[:, None], self._commands, 0.0)
+        old = self._poses
+        new = unicycle_step(old, cmd, dt)
+        speeds, omegas = cmd[:, 0].copy(), cmd[:, 1].copy()
+        vel = np.stack([speeds * np.cos(new[:, 2]), speeds * np.sin(new[:, 2])], axis=1)
+        for i, spec in enumerate(self._specs):
+            if spec.walker is None:
+                continue
+            wv, self._walker_index[spec.id] = waypoint_velocity(
+                old[i, :2], spec.walker, dt, self._walker_index[spec.id]
+            )
+            new[i, :2] = old[i, :2] + wv * dt
+            speed = float(np.hypot(wv[0], wv[1]))
+            # a walker faces where it walks and keeps its heading when standing
+            yaw = math.atan2(wv[1], wv[0]) if speed > 0.0 else float(old[i, 2])
+            new[i, 2] = yaw
+            speeds[i] = speed
+            omegas[i] = float(wrap_angle(yaw - old[i, 2])) / dt
+            vel[i] = wv
+        self._poses, self._speeds, self._omegas, self._velocities = new, speeds, omegas, vel
+        self.step_index += 1
+        return self._account()
+
+    def _account(self) -> list[CollisionEvent]:
+        return self.metrics.update(
+            self.t,
+            self.ids,
+            [s.kind for s in self._specs],
+            self._poses[:, :2],
+            self._velocities,
+            np.array([s.radius for s in self._specs]),
+            self.smap,
+        )
+
+    # ---------------------------------------------------------------- sensing and state
+
+    def due_scans(self) -> list[str]:
+        """Robots with a scan instant in (t - dt, t]."""
+        t, dt, period = self.t, self.dt, self.scan_period
+        # count of scan instants up to a time; a robot is due when the count just grew
+        return [
+            rid
+            for rid, phase in self._scan_phase.items()
+            if math.floor((t - phase) / period) != math.floor((t - dt - phase) / period)
+        ]
+
+    def scans(self, robot_ids: Sequence[str]) -> np.ndarray:
+        """(R, B) float32 ranges (m, REP-117) of the given robots at the current poses."""
+        idx = np.array([self._index(r) for r in robot_ids], dtype=np.int64)
+        discs = np.column_stack([self._poses[:, :2], [s.radius for s in self._specs]])
+        return cast_scans(
+            self._poses[idx].reshape(-1, 3),
+            self.lidar,
+            discs.reshape(-1, 3),
+            idx,
+            self.smap,
+            self._rng,
+        )
+
+    def snapshot(self) -> WorldSnapshot:
+        return WorldSnapshot(
+            t=self.t,
+            ids=tuple(self.ids),
+            kinds=tuple(s.kind for s in self._specs),
+            poses=self._poses.copy(),
+            velocities=self._velocities.copy(),
+            speeds=self._speeds.copy(),
+            omegas=self._omegas.copy(),
+            radii=np.array([s.radius for s in self._specs], dtype=np.float64),
+        )
+
+    def all_arrived(self) -> bool:
+        """Every tracked robot has reached its goal (False with no robots)."""
+        return self.metrics.all_reached()
+
+    # ---------------------------------------------------------------- helpers
+
+    def _index(self, body_id: str) -> int:
+        for i, s in enumerate(self._specs):
+            if s.id == body_id:
+                return i
+        raise UnknownBodyError(f"no body {body_id!r}")
+
+    def _check_free(self, body_id: str, x: float, y: float, radius: float) -> None:
+        xmin, ymin, xmax, ymax = self.smap.bounds
+        if not (xmin + radius <= x <= xmax - radius and ymin + radius <= y <= ymax - radius):
+            raise WorldConfigError(f"body {body_id!r} at ({x}, {y}) is not inside the bounds")
+        pos = np.array([[x, y]])
+        if disc_clearance_to_map(pos, np.array([radius]), self.smap)[0] < 0.0:
+            raise WorldConfigError(f"body {body_id!r} at ({x}, {y}) overlaps a static obstacle")
+        for s, p in zip(self._specs, self._poses, strict=True):
+            if math.hypot(x - p[0], y - p[1]) < radius + s.radius:
+                raise WorldConfigError(f"body {body_id!r} overlaps body {s.id!r}")
