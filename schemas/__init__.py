@@ -1,1 +1,92 @@
-"""insetnav schemas."""
+"""insetnav schemas: the contract between processes.
+
+Message models (:mod:`schemas.messages`), their wire bytes (:mod:`schemas.codec`), the key
+space (:mod:`schemas.keys`) and scenario files (:mod:`schemas.scenario`). Importing this
+package never imports zenoh; the typed bus lives in :mod:`schemas.bus`.
+"""
+
+from schemas.codec import MAX_PAYLOAD, decode, encode, peek_type
+from schemas.errors import DECODE_REASONS, DecodeError, DecodeReason, ScenarioError, SchemaError
+from schemas.keys import ROBOT_TOPICS, KeySpace, validate_id, validate_namespace
+from schemas.messages import (
+    MAX_BEAMS,
+    MAX_BODIES,
+    MESSAGE_TYPES,
+    AgentStatus,
+    BodyState,
+    Clock,
+    EStop,
+    Goal,
+    LaserScan,
+    Message,
+    MocapBody,
+    MocapFrame,
+    PlanInfo,
+    Pose2D,
+    SimEvent,
+    Twist2D,
+    WorldState,
+    message_type,
+)
+from schemas.scenario import (
+    CircleObstacle,
+    GenerateConfig,
+    HumanConfig,
+    RobotConfig,
+    RobotDefaults,
+    Scenario,
+    SegmentObstacle,
+    SensorConfig,
+    SimConfig,
+    WorldConfig,
+    circle_swap_scenario,
+    load_scenario,
+    scenario_from_mapping,
+)
+
+__all__ = [
+    "DECODE_REASONS",
+    "MAX_BEAMS",
+    "MAX_BODIES",
+    "MAX_PAYLOAD",
+    "MESSAGE_TYPES",
+    "ROBOT_TOPICS",
+    "AgentStatus",
+    "BodyState",
+    "CircleObstacle",
+    "Clock",
+    "DecodeError",
+    "DecodeReason",
+    "EStop",
+    "GenerateConfig",
+    "Goal",
+    "HumanConfig",
+    "KeySpace",
+    "LaserScan",
+    "Message",
+    "MocapBody",
+    "MocapFrame",
+    "PlanInfo",
+    "Pose2D",
+    "RobotConfig",
+    "RobotDefaults",
+    "Scenario",
+    "ScenarioError",
+    "SchemaError",
+    "SegmentObstacle",
+    "SensorConfig",
+    "SimConfig",
+    "SimEvent",
+    "Twist2D",
+    "WorldConfig",
+    "WorldState",
+    "circle_swap_scenario",
+    "decode",
+    "encode",
+    "load_scenario",
+    "message_type",
+    "peek_type",
+    "scenario_from_mapping",
+    "validate_id",
+    "validate_namespace",
+]
