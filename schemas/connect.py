@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
+import threading
 from dataclasses import dataclass
 
 __all__ = [
@@ -18,6 +20,7 @@ __all__ = [
     "ConnectOptions",
     "add_connect_args",
     "options_from_args",
+    "stop_on_signals",
     "zenoh_config",
 ]
 
@@ -93,4 +96,12 @@ def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
     config.insert_json5("listen/endpoints", json.dumps(list(options.listen)))
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
+    # the advanced publisher (latched goals and e-stops) needs timestamps on every node
+    config.insert_json5("timestamping/enabled", "true")
     return config
+
+
+def stop_on_signals(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop``, so a process leaves its loop and closes its session."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())

@@ -1,0 +1,124 @@
+"""``insetnav agent``: one robot's navigator process on the bus.
+
+Subscribes only to ``NS/robot/ID/{scan,pose,goal,estop}`` and ``NS/estop``;
+publishes only ``NS/robot/ID/{cmd_vel,plan,status}`` and the liveliness token
+``NS/alive/agent/ID``. It knows nothing of any other robot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+
+import zenoh
+
+from schemas.bus import Bus, Inbox, open_bus
+from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.keys import KeySpace, validate_id
+from schemas.messages import (
+    AgentStatus,
+    EStop,
+    Goal,
+    LaserScan,
+    Message,
+    PlanInfo,
+    Pose2D,
+    Twist2D,
+)
+
+from .params import NavigatorParams, load_params
+from .runtime import AgentRuntime
+
+__all__ = ["main", "register", "run"]
+
+_log = logging.getLogger("insetnav.agent")
+STATUS_PERIOD_S = 1.0
+
+
+def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorParams,
+         goal: tuple[float, float] | None = None,
+         stop: threading.Event | None = None) -> int:
+    """Run the agent of ``robot_id`` until ``stop`` is set (or SIGINT/SIGTERM)."""
+    stop = stop or threading.Event()
+    runtime = AgentRuntime(robot_id, params, time.monotonic, goal=goal)
+    with open_bus(config, keys) as bus:
+        inbox = Inbox()
+        bus.subscribe(inbox, keys.robot_scan(robot_id), LaserScan, "scan")
+        bus.subscribe(inbox, keys.robot_pose(robot_id), Pose2D, "pose")
+        bus.subscribe(inbox, keys.robot_goal(robot_id), Goal, "goal", latched=True)
+        bus.subscribe(inbox, keys.robot_estop(robot_id), EStop, "estop", latched=True)
+        bus.subscribe(inbox, keys.estop(), EStop, "estop_all", latched=True)
+        cmd_pub = bus.publisher(keys.robot_cmd_vel(robot_id), Twist2D, express=True)
+        plan_pub = bus.publisher(keys.robot_plan(robot_id), PlanInfo)
+        status_pub = bus.publisher(keys.robot_status(robot_id), AgentStatus)
+        bus.liveliness_token(keys.alive("agent", robot_id))
+        _log.info("agent %s up (zid %s)", robot_id, bus.session.zid())
+        _loop(bus, inbox, runtime, stop, cmd_pub, plan_pub, status_pub)
+        # Leave the robot stopped, not coasting on the last command.
+        cmd_pub.put(Twist2D(stamp=runtime.poses.newest_stamp or 0.0, v=0.0, omega=0.0))
+    return 0
+
+
+def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
+          cmd_pub, plan_pub, status_pub) -> None:
+    next_status = time.monotonic()
+    tick = min(0.05, runtime.params.pose_timeout_s / 2)
+    while not stop.is_set():
+        inbox.wait(tick)
+        for item in inbox.drain():
+            if item.msg is None:
+                continue
+            _dispatch(runtime, item.name, item.msg, cmd_pub, plan_pub)
+        stale_cmd = runtime.watchdog()
+        if stale_cmd is not None:
+            cmd_pub.put(stale_cmd)
+        now = time.monotonic()
+        if now >= next_status:
+            status_pub.put(runtime.status(inbox.rejected))
+            next_status = now + STATUS_PERIOD_S
+
+
+def _dispatch(runtime: AgentRuntime, name: str, msg: Message, cmd_pub, plan_pub) -> None:
+    if name == "scan" and isinstance(msg, LaserScan):
+        plan = runtime.on_scan(msg)
+        if plan is not None:
+            plan_pub.put(plan)
+    elif name == "pose" and isinstance(msg, Pose2D):
+        cmd, plan = runtime.on_pose(msg)
+        # A plan completed by this pose goes out before the command that uses it.
+        if plan is not None:
+            plan_pub.put(plan)
+        cmd_pub.put(cmd)
+    elif name == "goal" and isinstance(msg, Goal):
+        runtime.on_goal(msg)
+    elif name in ("estop", "estop_all") and isinstance(msg, EStop):
+        runtime.on_estop(name, msg)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("agent", help="run one robot's navigator process")
+    parser.add_argument("--id", required=True, help="robot id (keys NS/robot/ID/...)")
+    parser.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"),
+                        help="initial goal in the world frame (m); else wait for NS/robot/ID/goal")
+    parser.add_argument("--params", metavar="P.toml", help="navigator parameters (TOML)")
+    parser.add_argument("--log-level", default="INFO")
+    add_connect_args(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
+    try:
+        robot_id = validate_id(args.id)
+        params = load_params(args.params) if args.params else NavigatorParams()
+    except (ValueError, OSError) as err:
+        print(f"insetnav agent: {err}")
+        return 2
+    options = options_from_args(args)
+    stop = threading.Event()
+    stop_on_signals(stop)
+    goal = tuple(args.goal) if args.goal else None
+    return main(zenoh_config(options), KeySpace(options.namespace), robot_id, params,
+                goal=goal, stop=stop)  # type: ignore[arg-type]

@@ -1,0 +1,253 @@
+"""One agent's behaviour between decoded messages and messages to publish.
+
+No zenoh here: :mod:`agent.node` feeds decoded messages in and publishes what
+comes out, so this state machine is tested without a network. Dynamics use the
+message stamps only; the injected ``clock`` (seconds, monotonic) measures
+compute time and latency and drives the watchdog that stops the robot when
+input stops arriving at all.
+
+Safety rules, in order: an engaged e-stop, no goal, an invalid or missing scan,
+a pose that is stale, out of order or missing at the scan stamp, each give a
+zero command; the robot moves only on a fresh plan and a fresh pose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.messages import AgentStatus, EStop, Goal, LaserScan, PlanInfo, Pose2D, Twist2D
+
+from .errors import InvalidGoalError, InvalidScanError
+from .navigator import Navigator
+from .params import NavigatorParams
+from .planner import PlanResult
+from .pose_buffer import PoseBuffer
+from .scan import ScanInput
+
+__all__ = ["AgentRuntime", "RuntimeStats"]
+
+
+def _percentile(values: deque[float], q: float) -> float:
+    return float(np.percentile(np.fromiter(values, float), q)) if values else 0.0
+
+
+@dataclass
+class RuntimeStats:
+    """Counters and recent timings reported in AgentStatus."""
+
+    plans: int = 0
+    deadline_misses: int = 0
+
+    def __post_init__(self) -> None:
+        self.compute_ms: deque[float] = deque(maxlen=2000)
+        self.latency_ms: deque[float] = deque(maxlen=2000)
+
+
+class AgentRuntime:
+    """The agent of one robot: plans on scans, controls on poses, stops on bad input."""
+
+    def __init__(self, robot_id: str, params: NavigatorParams, clock: Callable[[], float],
+                 goal: tuple[float, float] | None = None) -> None:
+        self.robot_id = robot_id
+        self.params = params
+        self._clock = clock
+        self.navigator = Navigator(params)
+        self.poses = PoseBuffer()
+        self.rejected: Counter[str] = Counter()
+        self.stats = RuntimeStats()
+        self.goal: tuple[float, float] | None = None
+        self.goal_tolerance = params.goal_tolerance
+        self.estops: dict[str, bool] = {}
+        self._pending_scan: tuple[LaserScan, float] | None = None
+        self._plan_stamp: float | None = None   # scan stamp of the adopted waypoint
+        self._plan_wall: float | None = None    # when that plan finished (for latency)
+        self._latency_open = False
+        self._last_input_wall: float | None = None
+        self._last_cmd: tuple[float, float] = (0.0, 0.0)
+        self._seq = 0
+        self._state = "waiting"
+        if goal is not None:
+            self._set_goal(goal[0], goal[1], params.goal_tolerance)
+
+    # -- inputs ---------------------------------------------------------------------
+    def on_goal(self, msg: Goal) -> None:
+        self._set_goal(msg.x, msg.y, msg.tolerance)
+
+    def _set_goal(self, x: float, y: float, tolerance: float) -> None:
+        try:
+            self.navigator.set_goal(np.array([x, y], dtype=float))
+        except InvalidGoalError:
+            self.rejected["goal/invalid_goal"] += 1
+            return
+        self.goal = (x, y)
+        self.goal_tolerance = tolerance
+
+    def on_estop(self, scope: str, msg: EStop) -> None:
+        self.estops[scope] = msg.engaged
+        if msg.engaged:
+            self.navigator.hold()
+
+    @property
+    def estopped(self) -> bool:
+        return any(self.estops.values())
+
+    def on_scan(self, msg: LaserScan) -> PlanInfo | None:
+        """Plan on the newest scan; if the pose at its stamp has not arrived yet, wait for it."""
+        self._pending_scan = (msg, self._clock())
+        self._last_input_wall = self._pending_scan[1]
+        return self._try_plan()
+
+    def on_pose(self, msg: Pose2D) -> tuple[Twist2D, PlanInfo | None]:
+        """Control against the adopted waypoint; also completes a scan waiting for this pose."""
+        self._last_input_wall = self._clock()
+        if not self.poses.add(msg.stamp, msg.x, msg.y, msg.yaw):
+            self.rejected["pose/out_of_order"] += 1
+            return self._command(msg.stamp, 0.0, 0.0), None
+        plan = self._try_plan()
+        return self._control(msg), plan
+
+    def watchdog(self) -> Twist2D | None:
+        """A zero command when no input at all arrived within the pose timeout (wall clock)."""
+        if self._last_input_wall is None:
+            return None
+        if self._clock() - self._last_input_wall <= self.params.pose_timeout_s:
+            return None
+        # Only the command stops; the waypoint stays, since staleness for the dynamics is
+        # judged on stamps in _control (so lockstep runs stay deterministic).
+        self._state = "stale"
+        if self._last_cmd == (0.0, 0.0):
+            return None
+        return self._command(self.poses.newest_stamp or 0.0, 0.0, 0.0, answers=False)
+
+    # -- planning -------------------------------------------------------------------
+    def _try_plan(self) -> PlanInfo | None:
+        if self._pending_scan is None:
+            return None
+        scan, arrived_wall = self._pending_scan
+        newest = self.poses.newest_stamp
+        if newest is None:
+            return None
+        if scan.stamp > newest:
+            if scan.stamp - newest <= self.params.pose_timeout_s:
+                return None  # the pose for this instant is still on its way
+            self._pending_scan = None
+            self.rejected["scan/no_pose_at_stamp"] += 1
+            self.navigator.hold()
+            return None
+        self._pending_scan = None
+        pose = self.poses.at(scan.stamp, self.params.pose_timeout_s)
+        if pose is None:
+            self.rejected["scan/no_pose_at_stamp"] += 1
+            self.navigator.hold()
+            return None
+        return self._plan(scan, pose, arrived_wall)
+
+    def _plan(self, scan: LaserScan, pose: np.ndarray, arrived_wall: float) -> PlanInfo:
+        """Every consumed scan is answered with a PlanInfo (lockstep waits for it)."""
+        if self.goal is None or self.estopped:
+            return self._holding_info(scan.stamp, pose)
+        ranges = np.asarray(scan.ranges, dtype=np.float64)
+        scan_input = ScanInput(ranges=ranges, angle_min=scan.angle_min,
+                               angle_increment=scan.angle_increment)
+        started = self._clock()
+        try:
+            result = self.navigator.on_scan(scan_input, pose, scan.stamp)
+        except InvalidScanError:
+            self.rejected["scan/invalid_scan"] += 1
+            self._state = "holding"
+            return self._holding_info(scan.stamp, pose)
+        finished = self._clock()
+        if result is None:
+            return self._holding_info(scan.stamp, pose)
+        compute_ms = (finished - started) * 1e3
+        self.stats.plans += 1
+        self.stats.compute_ms.append(compute_ms)
+        if finished - arrived_wall > 1.0 / self.params.scan_rate_hz:
+            self.stats.deadline_misses += 1
+        self._plan_stamp = scan.stamp
+        self._plan_wall = arrived_wall
+        self._latency_open = True
+        self._state = "holding" if result.status == "holding" else "navigating"
+        return self._plan_info(scan.stamp, pose, result, compute_ms)
+
+    def _holding_info(self, stamp: float, pose: np.ndarray) -> PlanInfo:
+        self._seq += 1
+        empty = np.zeros(0, dtype=np.float32)
+        return PlanInfo(
+            stamp=stamp, seq=self._seq, pose_x=float(pose[0]), pose_y=float(pose[1]),
+            pose_yaw=float(pose[2]), waypoint_x=float(pose[0]), waypoint_y=float(pose[1]),
+            radius=0.0, mode="forward", status="holding", directions=empty, D=empty,
+            compute_ms=0.0,
+        )
+
+    def _plan_info(self, stamp: float, pose: np.ndarray, result: PlanResult,
+                   compute_ms: float) -> PlanInfo:
+        waypoint = self.navigator.waypoint_world
+        wx, wy = (float(pose[0]), float(pose[1])) if waypoint is None else map(float, waypoint)
+        self._seq += 1
+        return PlanInfo(
+            stamp=stamp, seq=self._seq, pose_x=float(pose[0]), pose_y=float(pose[1]),
+            pose_yaw=float(pose[2]), waypoint_x=wx, waypoint_y=wy,
+            radius=float(result.radius), mode=result.mode, status=result.status,
+            directions=result.directions.astype(np.float32),
+            D=result.D.astype(np.float32), compute_ms=compute_ms,
+        )
+
+    # -- control --------------------------------------------------------------------
+    def _control(self, pose_msg: Pose2D) -> Twist2D:
+        stamp = pose_msg.stamp
+        scan_fresh = (self._plan_stamp is not None
+                      and stamp - self._plan_stamp <= self.params.scan_timeout_s)
+        if self.estopped:
+            self._state = "estop"
+            return self._command(stamp, 0.0, 0.0)
+        if self.goal is None:
+            self._state = "waiting"
+            return self._command(stamp, 0.0, 0.0)
+        if not scan_fresh:
+            if self._plan_stamp is not None:
+                self._state = "stale"
+                self.navigator.hold()
+            return self._command(stamp, 0.0, 0.0)
+        pose = np.array([pose_msg.x, pose_msg.y, pose_msg.yaw])
+        v, omega = self.navigator.on_pose(pose)
+        if self.navigator.arrived(pose):
+            self._state = "arrived"
+        elif self._state in ("stale", "arrived", "estop", "waiting"):
+            self._state = "navigating"
+        cmd = self._command(stamp, v, omega)
+        if self._latency_open and self._plan_wall is not None:
+            self.stats.latency_ms.append((self._clock() - self._plan_wall) * 1e3)
+            self._latency_open = False
+        return cmd
+
+    def _command(self, stamp: float, v: float, omega: float, answers: bool = True) -> Twist2D:
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            v, omega = 0.0, 0.0
+        self._last_cmd = (v, omega)
+        return Twist2D(stamp=stamp, v=v, omega=omega, answers_stamp=stamp if answers else None)
+
+    # -- reporting ------------------------------------------------------------------
+    def status(self, rejected_on_wire: Counter[str]) -> AgentStatus:
+        pose = self.poses.newest()
+        distance = None
+        if pose is not None and self.goal is not None:
+            distance = math.hypot(pose[0] - self.goal[0], pose[1] - self.goal[1])
+        stats = self.stats
+        return AgentStatus(
+            stamp=self.poses.newest_stamp or 0.0, robot_id=self.robot_id, state=self._state,
+            goal_x=None if self.goal is None else self.goal[0],
+            goal_y=None if self.goal is None else self.goal[1],
+            distance_to_goal=distance, speed=abs(self._last_cmd[0]), plans=stats.plans,
+            compute_ms_median=_percentile(stats.compute_ms, 50),
+            compute_ms_p99=_percentile(stats.compute_ms, 99),
+            latency_ms_median=_percentile(stats.latency_ms, 50),
+            latency_ms_p99=_percentile(stats.latency_ms, 99),
+            deadline_misses=stats.deadline_misses,
+            rejected=dict(self.rejected + rejected_on_wire),
+        )

@@ -1,0 +1,278 @@
+"""``insetnav up``: a whole simulated crowd on this machine, one OS process per robot.
+
+Opens an embedded zenoh router on loopback, starts sim_world, the mocap bridge
+and one agent process per robot, publishes the goals (latched), shows a live
+dashboard, stops when every robot arrived or the scenario timed out (or a child
+failed, or Ctrl-C), shuts every child down and writes the run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+import zenoh
+
+from agent.errors import InvalidParamsError
+from agent.params import params_from_mapping
+from schemas.bus import Bus, Inbox
+from schemas.connect import DEFAULT_NAMESPACE, stop_on_signals
+from schemas.keys import KeySpace
+from schemas.messages import AgentStatus, Goal, PlanInfo, SimEvent, WorldState
+from schemas.scenario import (
+    RobotConfig,
+    Scenario,
+    ScenarioError,
+    circle_swap_scenario,
+    load_scenario,
+)
+
+from .dashboard import RunView, render
+from .processes import ProcessGroup, insetnav_argv
+from .router import router_config
+
+__all__ = ["RunPlan", "agent_params", "prepare_run", "register", "run", "run_session"]
+
+DEFAULT_SCENARIO = "reshuffle5"
+EXIT_USAGE = 2
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """A file path, or the name of a ready scenario in ``deploy/scenarios``."""
+    path = Path(name_or_path)
+    if path.exists() or path.suffix == ".toml":
+        return path
+    return Path(str(resources.files("deploy") / "scenarios" / f"{name_or_path}.toml"))
+
+
+def agent_params(scenario: Scenario, robot: RobotConfig) -> dict[str, object]:
+    """Navigator parameters for one robot: its body and sensor, then the scenario's [agent]."""
+    resolved = robot.resolved(scenario.robot_defaults)
+    derived: dict[str, object] = {
+        "r_body": resolved.radius, "v_max": resolved.v_max, "w_max": resolved.w_max,
+        "goal_tolerance": resolved.goal_tolerance, "range_min": scenario.sensor.range_min,
+        "range_max": scenario.sensor.range_max, "scan_rate_hz": scenario.sensor.rate_hz,
+    }
+    merged = {**derived, **scenario.agent}
+    params_from_mapping(merged)  # fail here, before anything starts, naming the bad key
+    return merged
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    scenario: Scenario
+    out_dir: Path
+    port: int
+    namespace: str
+    headless: bool
+    wall_timeout_s: float
+
+
+def prepare_run(scenario: Scenario, out_dir: Path) -> Path:
+    """Write the resolved scenario and each robot's parameter file into the run folder."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    data = scenario.model_dump(mode="json", exclude_none=True)
+    data.pop("generate", None)  # robots are already expanded
+    scenario_file = out_dir / "scenario.toml"
+    scenario_file.write_text(tomli_w.dumps(data))
+    params_dir = out_dir / "params"
+    params_dir.mkdir(exist_ok=True)
+    for robot in scenario.robots:
+        (params_dir / f"{robot.id}.toml").write_text(tomli_w.dumps(agent_params(scenario, robot)))
+    return scenario_file
+
+
+def _planner_summary(compute_ms: list[float], statuses: dict[str, AgentStatus]) -> dict:
+    values = np.asarray(compute_ms, dtype=float)
+    return {
+        "plans": int(values.size),
+        "compute_ms_median": float(np.median(values)) if values.size else 0.0,
+        "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
+        "deadline_misses": int(sum(s.deadline_misses for s in statuses.values())),
+    }
+
+
+def run_session(plan: RunPlan, stop: threading.Event) -> int:
+    """Run one session end to end; return the exit code (0: all arrived, no collision)."""
+    scenario = plan.scenario
+    keys = KeySpace(plan.namespace)
+    scenario_file = prepare_run(scenario, plan.out_dir)
+    endpoint = f"tcp/127.0.0.1:{plan.port}"
+    connect = ["--connect", endpoint, "--namespace", plan.namespace]
+    group = ProcessGroup(plan.out_dir / "logs")
+    view = RunView(scenario.name, [r.id for r in scenario.robots],
+                   {r.id: tuple(r.goal) for r in scenario.robots}, scenario.lockstep)
+    compute_ms: list[float] = []
+    outcome = "stopped"
+    with zenoh.open(router_config(endpoint)) as session:
+        bus = Bus(session, keys)
+        inbox = Inbox()
+        bus.subscribe(inbox, keys.sim_state(), WorldState, "state")
+        bus.subscribe(inbox, keys.sim_events(), SimEvent, "event", keep_every=4096)
+        bus.subscribe(inbox, keys.robot_status("*"), AgentStatus, "status")
+        bus.subscribe(inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=4096)
+        goal_pubs = {r.id: bus.latched_publisher(keys.robot_goal(r.id), Goal)
+                     for r in scenario.robots}
+        for robot in scenario.robots:
+            tolerance = robot.resolved(scenario.robot_defaults).goal_tolerance
+            goal_pubs[robot.id].put(Goal(stamp=0.0, x=robot.goal[0], y=robot.goal[1],
+                                         tolerance=tolerance))
+        try:
+            group.start("mocap_bridge", insetnav_argv("mocap", "--source", "sim", *connect))
+            for robot in scenario.robots:
+                group.start(f"agent_{robot.id}", insetnav_argv(
+                    "agent", "--id", robot.id, "--goal", str(robot.goal[0]), str(robot.goal[1]),
+                    "--params", str(plan.out_dir / "params" / f"{robot.id}.toml"), *connect))
+            group.start("sim_world", insetnav_argv(
+                "sim", str(scenario_file), "--out", str(plan.out_dir),
+                *(["--lockstep"] if scenario.lockstep else []), *connect))
+            outcome = _monitor(plan, inbox, group, view, compute_ms, stop)
+        finally:
+            group.stop(["sim_world"], timeout_s=10.0)
+            group.stop([n for n in group.children if n.startswith("agent_")])
+            _drain(inbox, view, compute_ms, settle_s=0.5)
+            group.shutdown()
+            bus.close()
+    return _write_metrics(plan, view, compute_ms, outcome)
+
+
+def _drain(inbox: Inbox, view: RunView, compute_ms: list[float], settle_s: float) -> None:
+    deadline = time.monotonic() + settle_s
+    while time.monotonic() < deadline:
+        inbox.wait(0.05)
+        _absorb(inbox, view, compute_ms)
+
+
+def _absorb(inbox: Inbox, view: RunView, compute_ms: list[float]) -> str | None:
+    """Fold new samples into the view; return "finished"/"timeout" when the sim says so."""
+    ended = None
+    for item in inbox.drain():
+        msg = item.msg
+        if isinstance(msg, WorldState):
+            view.world = msg
+        elif isinstance(msg, AgentStatus):
+            view.statuses[msg.robot_id] = msg
+        elif isinstance(msg, PlanInfo):
+            if msg.status != "holding" or msg.compute_ms > 0:
+                compute_ms.append(msg.compute_ms)
+        elif isinstance(msg, SimEvent):
+            if msg.kind == "collision":
+                view.collisions.append(msg)
+            elif msg.kind == "arrived":
+                view.arrived.add(msg.a)
+            elif msg.kind in ("finished", "timeout"):
+                ended = msg.kind
+    return ended
+
+
+def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
+             compute_ms: list[float], stop: threading.Event) -> str:
+    started = time.monotonic()
+    live = None
+    if not plan.headless:
+        from rich.live import Live
+
+        live = Live(render(view), refresh_per_second=4, transient=False)
+        live.start()
+    try:
+        while not stop.is_set():
+            inbox.wait(0.1)
+            view.wall_elapsed_s = time.monotonic() - started
+            ended = _absorb(inbox, view, compute_ms)
+            if live is not None:
+                live.update(render(view))
+            if ended is not None:
+                return ended
+            failed = group.failed()
+            if failed:
+                name, code = failed[0]
+                print(f"insetnav up: {name} exited with code {code}; see "
+                      f"{plan.out_dir / 'logs' / (name + '.log')}")
+                return "failed"
+            if view.wall_elapsed_s > plan.wall_timeout_s:
+                print(f"insetnav up: no end after {plan.wall_timeout_s:.0f} s wall time")
+                return "wall_timeout"
+        return "interrupted"
+    finally:
+        if live is not None:
+            live.stop()
+
+
+def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcome: str) -> int:
+    world_file = plan.out_dir / "world_metrics.json"
+    if not world_file.exists():
+        print(f"insetnav up: the run ended ({outcome}) before sim_world wrote its metrics")
+        return 1
+    metrics = json.loads(world_file.read_text())
+    metrics["planner"] = _planner_summary(compute_ms, view.statuses)
+    rejected = metrics.get("messages", {}).get("rejected", 0)
+    rejected += sum(sum(s.rejected.values()) for s in view.statuses.values())
+    metrics["messages"] = {"rejected": int(rejected)}
+    (plan.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    robots = metrics["robots"]
+    arrived = sum(1 for r in robots.values() if r["reached"])
+    print(f"{plan.scenario.name}: {arrived}/{len(robots)} arrived, "
+          f"{metrics['n_collisions']} collisions, makespan {metrics['makespan_s']} s, "
+          f"min clearance {metrics['min_clearance_m']:.3f} m, "
+          f"plan {metrics['planner']['compute_ms_median']:.2f} ms median -> {plan.out_dir}")
+    return 0 if metrics["success"] and outcome == "finished" else 1
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("up", help="run a simulated crowd locally")
+    parser.add_argument("scenario", nargs="?", default=None,
+                        help=f"scenario file or ready scenario name (default {DEFAULT_SCENARIO})")
+    parser.add_argument("--agents", type=int, metavar="N", help="a circle swap of N robots")
+    parser.add_argument("--headless", action="store_true", help="no live dashboard")
+    parser.add_argument("--lockstep", action="store_true", help="deterministic lockstep mode")
+    parser.add_argument("--out", type=Path, help="run folder (default runs/NAME-TIME)")
+    parser.add_argument("--timeout", type=float, metavar="S", help="give up after S s sim time")
+    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    parser.add_argument("--port", type=int, default=7447, help="router port on 127.0.0.1")
+    parser.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key-space prefix")
+    parser.set_defaults(func=run)
+
+
+def _load(args: argparse.Namespace) -> Scenario:
+    if args.agents is not None:
+        if args.scenario is not None:
+            raise ScenarioError("insetnav up", "--agents", "give a scenario or --agents, not both")
+        scenario = circle_swap_scenario(args.agents, seed=args.seed or 0)
+    else:
+        scenario = load_scenario(scenario_path(args.scenario or DEFAULT_SCENARIO))
+    update: dict[str, object] = {}
+    if args.lockstep:
+        update["lockstep"] = True
+    if args.timeout is not None:
+        update["duration_s"] = args.timeout
+    if args.seed is not None:
+        update["seed"] = args.seed
+    return scenario.model_copy(update=update) if update else scenario
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        scenario = _load(args)
+        for robot in scenario.robots:
+            agent_params(scenario, robot)
+    except (ScenarioError, InvalidParamsError, ValueError) as err:
+        print(f"insetnav up: {err}")
+        return EXIT_USAGE
+    if not 0 < args.port < 65536:
+        print(f"insetnav up: --port {args.port}: not a port")
+        return EXIT_USAGE
+    out_dir = args.out or Path("runs") / f"{scenario.name}-{datetime.now():%Y%m%d-%H%M%S}"
+    # Lockstep may run slower than real time when the machine is loaded; allow for it.
+    wall_timeout = scenario.duration_s * (6.0 if scenario.lockstep else 1.5) + 60.0
+    plan = RunPlan(scenario, out_dir, args.port, args.namespace, args.headless, wall_timeout)
+    stop = threading.Event()
+    stop_on_signals(stop)
+    return run_session(plan, stop)

@@ -1,0 +1,52 @@
+"""The zenoh router: embedded in ``insetnav up`` for local runs, ``insetnav router`` for the lab."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+
+import zenoh
+
+from schemas.connect import stop_on_signals
+
+__all__ = ["register", "router_config", "run"]
+
+
+def router_config(listen: str, *, adminspace: bool = True) -> zenoh.Config:
+    """A loopback router config: multicast scouting off, admin space readable (for tests/status)."""
+    config = zenoh.Config()
+    config.insert_json5("mode", '"router"')
+    config.insert_json5("listen/endpoints", json.dumps([listen]))
+    config.insert_json5("connect/endpoints", "[]")
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5("timestamping/enabled", "true")
+    if adminspace:
+        config.insert_json5("adminspace/enabled", "true")
+    return config
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("router", help="run a zenoh router (lab: with a config file)")
+    parser.add_argument("--listen", default="tcp/127.0.0.1:7447",
+                        help="endpoint to listen on (default tcp/127.0.0.1:7447)")
+    parser.add_argument("--config", metavar="FILE",
+                        help="router JSON5 config (TLS, users, ACL); replaces the defaults")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = (zenoh.Config.from_file(args.config) if args.config
+                  else router_config(args.listen))
+    except zenoh.ZError as err:
+        print(f"insetnav router: {err}")
+        return 2
+    stop = threading.Event()
+    stop_on_signals(stop)
+    with zenoh.open(config) as session:
+        where = args.config or args.listen
+        print(f"router {session.zid()} up ({where})", flush=True)
+        stop.wait()
+    return 0

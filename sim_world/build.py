@@ -1,0 +1,66 @@
+"""From a validated scenario to a :class:`~sim_world.world.World` (pure)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from schemas.scenario import CircleObstacle, HumanConfig, Scenario
+
+from .geometry import make_static_map
+from .humans import WaypointWalker
+from .lidar import LidarSpec
+from .world import BodySpec, World
+
+__all__ = ["human_spec", "lidar_spec", "world_from_scenario"]
+
+
+def lidar_spec(scenario: Scenario) -> LidarSpec:
+    sensor = scenario.sensor
+    return LidarSpec(
+        beams=sensor.beams, range_min=sensor.range_min, range_max=sensor.range_max,
+        fov=math.radians(sensor.fov_deg), noise_std=sensor.noise_std, dropout=sensor.dropout,
+    )
+
+
+def human_spec(human: HumanConfig, v_max: float) -> BodySpec:
+    """A scripted (waypoints) or teleop human; social humans walk their waypoints for now."""
+    if human.start is not None:
+        start = tuple(human.start)
+    else:
+        (x0, y0), (x1, y1) = human.waypoints[0], human.waypoints[1]
+        start = (x0, y0, math.atan2(y1 - y0, x1 - x0))
+    walker = None
+    if human.mode != "teleop":
+        walker = WaypointWalker(np.asarray(human.waypoints, dtype=float), human.speed,
+                                human.loop)
+    return BodySpec(id=human.id, kind="human", radius=human.radius, start=start,
+                    v_max=v_max, w_max=4.0 * math.pi, walker=walker)
+
+
+def world_from_scenario(scenario: Scenario, rng: np.random.Generator) -> World:
+    world = scenario.world
+    circles = [(o.x, o.y, o.r) for o in world.obstacles if isinstance(o, CircleObstacle)]
+    segments = [(o.x1, o.y1, o.x2, o.y2) for o in world.obstacles
+                if not isinstance(o, CircleObstacle)]
+    smap = make_static_map(tuple(world.bounds), world.walls, circles, segments)
+    defaults = scenario.robot_defaults
+    bodies: list[BodySpec] = []
+    for robot in scenario.robots:
+        bodies.append(BodySpec(
+            id=robot.id, kind="robot",
+            radius=robot.radius if robot.radius is not None else defaults.radius,
+            start=tuple(robot.start),
+            v_max=robot.v_max if robot.v_max is not None else defaults.v_max,
+            w_max=robot.w_max if robot.w_max is not None else defaults.w_max,
+            goal=tuple(robot.goal),
+            goal_tolerance=(robot.goal_tolerance if robot.goal_tolerance is not None
+                            else defaults.goal_tolerance),
+        ))
+    bodies.extend(human_spec(h, scenario.sim.human_v_max) for h in scenario.humans
+                  if h.mode != "teleop")
+    return World(
+        smap, bodies, lidar_spec(scenario), physics_hz=scenario.sim.physics_hz,
+        scan_rate_hz=scenario.sensor.rate_hz, command_timeout_s=scenario.sim.command_timeout_s,
+        rng=rng, scenario_name=scenario.name, seed=scenario.seed,
+    )
