@@ -8,6 +8,8 @@ One msgpack map (msgpack spec 2.0 with the bin/str distinction), nothing before 
 * ``"v"``: int, the message's ``SCHEMA_VERSION``, second key;
 * then every model field by name, in model field order (for LaserScan: ``stamp``,
   ``frame_id``, ``angle_min``, ...), all present, including defaults and ``None`` (nil).
+  A top-level field whose name is a header key travels with a trailing underscore, so
+  Twist2D's forward speed ``v`` is the wire key ``"v_"`` (``"v"`` is the schema version).
 
 Values: floats are msgpack float64, ints msgpack ints, bools, str (UTF-8), nil for None.
 Nested models (MocapBody, BodyState) are maps of their fields, in field order, without
@@ -43,7 +45,14 @@ MAX_PAYLOAD: Final = 1 << 20
 
 M = TypeVar("M", bound=Message)
 
+#: header keys; a field with one of these names is sent as name + "_"
+_HEADER: Final = frozenset({"t", "v"})
+
 _UNPACK_ERRORS: Final = (msgpack.exceptions.UnpackException, ValueError, TypeError)
+
+
+def _wire_name(name: str) -> str:
+    return name + "_" if name in _HEADER else name
 
 
 def _wire_value(value: object) -> object:
@@ -64,11 +73,17 @@ def encode(msg: Message) -> bytes:
     wire: dict[str, object] = {"t": msg.TYPE_TAG, "v": msg.SCHEMA_VERSION}
     fields = msg.__dict__
     for name in type(msg).model_fields:
-        wire[name] = _wire_value(fields[name])
+        wire[_wire_name(name)] = _wire_value(fields[name])
     data: bytes = msgpack.packb(wire, use_bin_type=True)
     if len(data) > MAX_PAYLOAD:
         raise SchemaError(f"{msg.TYPE_TAG} encodes to {len(data)} bytes > {MAX_PAYLOAD}")
     return data
+
+
+@cache
+def _renamed_fields(cls: type[Message]) -> tuple[tuple[str, str], ...]:
+    """(wire key, field name) of the fields of ``cls`` whose wire key differs."""
+    return tuple((_wire_name(n), n) for n in cls.model_fields if _wire_name(n) != n)
 
 
 @cache
@@ -113,6 +128,9 @@ def decode(data: bytes | bytearray | memoryview, expected: type[M]) -> M:
     if type(version) is not int or version != expected.SCHEMA_VERSION:
         raise DecodeError(
             "wrong_version", f"{tag} version {version!r}, expected {expected.SCHEMA_VERSION}")
+    for wire_key, name in _renamed_fields(expected):
+        if wire_key in obj:
+            obj[name] = obj.pop(wire_key)
     for name, max_len in _array_fields(expected):
         if name not in obj:
             continue  # reported as missing by validation
