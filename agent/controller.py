@@ -1,0 +1,149 @@
+"""Bounded feedback controller F(R, psi; W) of paper eq. 2-4 (NAVIGATOR_MATH section 1).
+
+``R = |p - W|`` and ``psi = wrap(yaw - atan2(p - W))``. The law makes
+``psi' = -K2 sqrt|sigma| sgn(sigma)`` exactly (the second omega term cancels the
+drift ``-(v/R) sin psi``) and ``R' = -K1 tanh(R) |cos psi| <= 0``, so the robot
+never leaves the disc of radius R0 around W.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from agent.errors import InvalidParamsError
+from agent.params import omega_bound_factor
+
+__all__ = [
+    "Controller",
+    "FleetController",
+    "choose_reverse",
+    "make_controller",
+    "make_fleet_controller",
+    "wrap_angle",
+]
+
+
+class Controller(Protocol):
+    def __call__(
+        self, pose: np.ndarray, waypoint: np.ndarray, reverse: bool
+    ) -> tuple[float, float]: ...
+
+
+class FleetController(Protocol):
+    def __call__(
+        self, poses: np.ndarray, waypoints: np.ndarray, reverse: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap angles (rad) to (-pi, pi]."""
+    w = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+    return w
+
+
+def choose_reverse(pose: np.ndarray, waypoint: np.ndarray, forward_only: bool) -> bool:
+    """Forward/reverse latch at adoption: reverse iff ``cos(psi0) >= 0`` and reversing is allowed.
+
+    pose (3,) [x, y, yaw] (m, m, rad), waypoint (2,) (m), both world frame. A waypoint
+    at the robot's own position (R0 = 0) needs no motion and reports forward.
+    """
+    if forward_only:
+        return False
+    dx = float(pose[0]) - float(waypoint[0])
+    dy = float(pose[1]) - float(waypoint[1])
+    if dx == 0.0 and dy == 0.0:
+        return False
+    psi0 = float(pose[2]) - math.atan2(dy, dx)
+    return math.cos(psi0) >= 0.0
+
+
+def _tanh_over_r(r: np.ndarray) -> np.ndarray:
+    # tanh(R)/R -> 1 at R = 0; below 1e-8 the series 1 - R^2/3 is exact in float64.
+    safe = np.where(r > 1e-8, r, 1.0)
+    return np.where(r > 1e-8, np.tanh(safe) / safe, 1.0)
+
+
+def _check_gains(
+    k1: float, k2: float, forward_only: bool, v_max: float | None, w_max: float | None
+) -> None:
+    for name, k in (("k1", k1), ("k2", k2)):
+        if not (math.isfinite(k) and k > 0.0):
+            raise InvalidParamsError(f"gain {name} must be finite and > 0, got {k}")
+    if v_max is not None and k1 > v_max * (1 + 1e-9):
+        raise InvalidParamsError(f"k1 = {k1} exceeds v_max = {v_max} (|v| <= k1)")
+    if w_max is not None:
+        bound = k2 * omega_bound_factor(forward_only) + k1
+        if bound > w_max * (1 + 1e-9):
+            raise InvalidParamsError(
+                f"omega bound {bound:.4f} (k2*{omega_bound_factor(forward_only):.4f} + k1) "
+                f"exceeds w_max = {w_max}"
+            )
+
+
+def make_fleet_controller(
+    k1: float,
+    k2: float,
+    *,
+    forward_only: bool = False,
+    v_max: float | None = None,
+    w_max: float | None = None,
+) -> FleetController:
+    """Whole-fleet control law; gains are checked once against the limits.
+
+    The returned function takes poses (K, 3) [x, y, yaw] (m, m, rad), waypoints
+    (K, 2) (m), reverse (K,) bool latches, and returns (v (K,) m/s, omega (K,) rad/s).
+    """
+    _check_gains(k1, k2, forward_only, v_max, w_max)
+
+    def control(
+        poses: np.ndarray, waypoints: np.ndarray, reverse: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        waypoints = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+        rev = np.asarray(reverse, dtype=bool).reshape(-1)
+        dx = poses[:, 0] - waypoints[:, 0]
+        dy = poses[:, 1] - waypoints[:, 1]
+        r = np.hypot(dx, dy)
+        psi = wrap_angle(poses[:, 2] - np.arctan2(dy, dx))
+        # sgn(psi) with sgn(0) = +1 so that facing straight away still yields |sigma| = pi
+        sgn_psi = np.where(psi >= 0.0, 1.0, -1.0)
+        cos_psi = np.cos(psi)
+        if forward_only:
+            sigma = psi - sgn_psi * np.pi
+            drive = np.where(cos_psi < 0.0, 1.0, 0.0)  # turn in place until facing W
+        else:
+            sigma = np.where(rev, psi, psi - sgn_psi * np.pi)
+            drive = -np.sign(cos_psi)
+        v = k1 * np.tanh(r) * drive
+        # (v/R) sin psi, written with tanh(R)/R so that R = 0 is regular
+        omega = -k2 * np.sqrt(np.abs(sigma)) * np.sign(sigma) + (
+            k1 * _tanh_over_r(r) * drive * np.sin(psi)
+        )
+        return v, omega
+
+    return control
+
+
+def make_controller(
+    k1: float,
+    k2: float,
+    *,
+    forward_only: bool = False,
+    v_max: float | None = None,
+    w_max: float | None = None,
+) -> Controller:
+    """Single-robot control law F(R, psi; W); see :func:`make_fleet_controller`.
+
+    The returned function maps pose (3,) world, waypoint (2,) world and the
+    reverse latch to ``(v m/s, omega rad/s)``.
+    """
+    fleet = make_fleet_controller(k1, k2, forward_only=forward_only, v_max=v_max, w_max=w_max)
+
+    def control(pose: np.ndarray, waypoint: np.ndarray, reverse: bool) -> tuple[float, float]:
+        v, w = fleet(pose, waypoint, np.array([reverse]))
+        return float(v[0]), float(w[0])
+
+    return control

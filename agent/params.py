@@ -1,0 +1,158 @@
+"""Navigator parameters: one frozen, validated model with TurtleBot3 Burger defaults.
+
+Gains left unset are derived from the actuator limits so that the controller's
+proven bounds (``|v| <= K1``, ``|omega| <= K2*sqrt(pi/2) + K1``, or
+``K2*sqrt(pi) + K1`` forward-only) fit inside ``v_max`` and ``w_max``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from agent.errors import InvalidParamsError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "NavigatorParams",
+    "VelocityMode",
+    "load_params",
+    "omega_bound_factor",
+    "params_from_mapping",
+]
+
+VelocityMode = Literal["exact", "speed_only", "direction_only", "worst_case"]
+
+# Relative slack when checking explicit gains against the limits, so that gains
+# derived from the same limits elsewhere (and rounded in a TOML file) still pass.
+_LIMIT_SLACK = 1e-9
+
+
+def omega_bound_factor(forward_only: bool) -> float:
+    """Factor f in ``|omega| <= K2*f + K1``: sqrt(pi/2) with reversing, sqrt(pi) without."""
+    return math.sqrt(math.pi) if forward_only else math.sqrt(math.pi / 2.0)
+
+
+_Pos = Field(gt=0.0, allow_inf_nan=False)
+
+
+class NavigatorParams(BaseModel):
+    """Parameters of one agent's navigator (SI units)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    r_body: float = Field(0.105, gt=0.0, allow_inf_nan=False)
+    # 3 cm: covers 5 cm latency at 0.22 m/s (1.1 cm), mocap/LiDAR noise (~1 cm)
+    # and the robot's own discretisation error, while still fitting doorways.
+    r_margin: float = Field(0.03, ge=0.0, allow_inf_nan=False)
+    v_max: float = Field(0.22, gt=0.0, allow_inf_nan=False)
+    w_max: float = Field(2.84, gt=0.0, allow_inf_nan=False)
+    k1: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    k2: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    forward_only: bool = False
+    range_min: float = Field(0.16, ge=0.0, allow_inf_nan=False)
+    range_max: float = Field(8.0, gt=0.0, allow_inf_nan=False)
+    scan_rate_hz: float = Field(5.0, gt=0.0, allow_inf_nan=False)
+    latency_s: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    horizon_s: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    velocity_mode: VelocityMode = "exact"
+    v_max_obstacle: float = Field(1.5, ge=0.0, allow_inf_nan=False)
+    max_invalid_fraction: float = Field(0.5, ge=0.0, lt=1.0, allow_inf_nan=False)
+    stall_time_s: float = Field(4.0, gt=0.0, allow_inf_nan=False)
+    stall_progress_m: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    goal_tolerance: float = Field(0.05, gt=0.0, allow_inf_nan=False)
+    pose_timeout_s: float = Field(0.25, gt=0.0, allow_inf_nan=False)
+    scan_timeout_s: float = Field(0.6, gt=0.0, allow_inf_nan=False)
+    goal_required: bool = True
+
+    @model_validator(mode="after")
+    def _check_consistency(self) -> NavigatorParams:
+        if self.range_min >= self.range_max:
+            raise ValueError(
+                f"range_min ({self.range_min}) must be below range_max ({self.range_max})"
+            )
+        k1, k2 = self._derive_gains()
+        if k1 > self.v_max * (1 + _LIMIT_SLACK):
+            raise ValueError(f"k1 = {k1} exceeds v_max = {self.v_max} (|v| <= k1)")
+        if k2 <= 0.0:
+            raise ValueError(
+                f"no positive k2 fits w_max = {self.w_max} with k1 = {k1}: "
+                "need w_max > k1"
+            )
+        bound = k2 * omega_bound_factor(self.forward_only) + k1
+        if bound > self.w_max * (1 + _LIMIT_SLACK):
+            raise ValueError(
+                f"omega bound k2*{omega_bound_factor(self.forward_only):.4f} + k1 = {bound:.4f} "
+                f"exceeds w_max = {self.w_max}"
+            )
+        return self
+
+    def _derive_gains(self) -> tuple[float, float]:
+        k1 = self.v_max if self.k1 is None else self.k1
+        if self.k2 is not None:
+            return k1, self.k2
+        return k1, (self.w_max - k1) / omega_bound_factor(self.forward_only)
+
+    def gains(self) -> tuple[float, float]:
+        """Effective ``(K1, K2)``: explicit values, or the largest that fit the limits."""
+        return self._derive_gains()
+
+    @property
+    def r_inflated(self) -> float:
+        """Obstacle clearance radius used by the planner (m): body plus margin."""
+        return self.r_body + self.r_margin
+
+    @property
+    def horizon(self) -> float:
+        """Horizon T (s) over which moving points are swept: scan period plus latency."""
+        if self.horizon_s is not None:
+            return self.horizon_s
+        return 1.0 / self.scan_rate_hz + self.latency_s
+
+
+def _format_validation_error(err: ValidationError) -> str:
+    parts = []
+    for item in err.errors():
+        key = ".".join(str(p) for p in item["loc"]) or "<root>"
+        if item["type"] == "extra_forbidden":
+            parts.append(f"unknown key '{key}'")
+        else:
+            parts.append(f"'{key}': {item['msg']}" if item["loc"] else item["msg"])
+    return "; ".join(parts)
+
+
+def params_from_mapping(data: Mapping[str, object]) -> NavigatorParams:
+    """Validate a mapping into parameters; :class:`InvalidParamsError` names the bad key."""
+    try:
+        return NavigatorParams.model_validate(dict(data))
+    except ValidationError as err:
+        raise InvalidParamsError(
+            f"invalid navigator parameters: {_format_validation_error(err)}"
+        ) from None
+
+
+def load_params(path: str | Path) -> NavigatorParams:
+    """Read parameters from a TOML file (top-level keys, or an ``[agent]`` table)."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as err:
+        raise InvalidParamsError(f"cannot read parameters file {p}: {err.strerror}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise InvalidParamsError(f"{p} is not valid TOML: {err}") from err
+    if set(data) == {"agent"} and isinstance(data["agent"], dict):
+        data = data["agent"]
+    try:
+        return params_from_mapping(data)
+    except InvalidParamsError as err:
+        raise InvalidParamsError(f"{p}: {err}") from None

@@ -1,0 +1,126 @@
+"""Scan preprocessing: REP-117 ranges and per-beam velocities to measurement points.
+
+Rules (NAVIGATOR_MATH section 2): ``+inf`` or a reading beyond ``range_max`` is a
+static sensing-limit point at ``range_max`` (the set must stay inside what was
+sensed); ``-inf`` or a reading below ``range_min`` is an obstacle at
+``range_min``; NaN and negative finite readings are invalid and dropped, and a
+scan with more than ``max_invalid_fraction`` invalid beams is rejected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.errors import InvalidScanError
+from agent.params import NavigatorParams
+
+__all__ = ["MAX_BEAMS", "MeasurementSet", "ScanInput", "measurement_points"]
+
+#: refuse absurd scans outright rather than allocate (directions x points) arrays
+MAX_BEAMS = 100_000
+
+
+@dataclass(frozen=True)
+class ScanInput:
+    """One LiDAR scan in the robot's scan frame (origin at the robot centre, x forward).
+
+    ranges (B,) m with REP-117 values; velocities (B, 2) m/s over ground of the
+    body each beam hit (None: all static); moving (B,) bool marks points on moving
+    bodies (default ``|v| > 0``); unconfirmed (B,) bool marks points of tracks whose
+    velocity is not trusted yet (always handled with the worst-case rule).
+    """
+
+    ranges: np.ndarray
+    angle_min: float
+    angle_increment: float
+    velocities: np.ndarray | None = None
+    moving: np.ndarray | None = None
+    unconfirmed: np.ndarray | None = None
+
+    def angles(self) -> np.ndarray:
+        """Beam angles (B,) rad in the scan frame, wrapped to (-pi, pi]."""
+        n = np.asarray(self.ranges).shape[0] if np.ndim(self.ranges) == 1 else 0
+        a = self.angle_min + self.angle_increment * np.arange(n, dtype=float)
+        return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+@dataclass(frozen=True)
+class MeasurementSet:
+    """Measurement tuples (rho_m, theta_m, v_m) as Cartesian points in the scan frame.
+
+    points (M, 2) m; velocities (M, 2) m/s over ground; moving (M,) bool;
+    unconfirmed (M,) bool. Sensing-limit points are static with zero velocity.
+    """
+
+    points: np.ndarray
+    velocities: np.ndarray
+    moving: np.ndarray
+    unconfirmed: np.ndarray
+
+
+def _beam_flags(name: str, value: np.ndarray | None, n: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.asarray(value)
+    if arr.shape != (n,):
+        raise InvalidScanError(f"{name} has shape {arr.shape}, expected ({n},) like ranges")
+    return arr.astype(bool)
+
+
+def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementSet:
+    """Apply the no-return / too-close / invalid rules; raise :class:`InvalidScanError`."""
+    try:
+        ranges = np.asarray(scan.ranges, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InvalidScanError(f"ranges are not numeric: {err}") from None
+    if ranges.ndim != 1 or ranges.shape[0] == 0:
+        raise InvalidScanError(f"ranges must be a non-empty 1-D array, got shape {ranges.shape}")
+    n = ranges.shape[0]
+    if n > MAX_BEAMS:
+        raise InvalidScanError(f"scan has {n} beams, more than {MAX_BEAMS}")
+    if not (math.isfinite(scan.angle_min) and math.isfinite(scan.angle_increment)):
+        raise InvalidScanError("angle_min and angle_increment must be finite")
+    if scan.angle_increment == 0.0 and n > 1:
+        raise InvalidScanError("angle_increment is zero for a scan with several beams")
+
+    if scan.velocities is None:
+        vel = np.zeros((n, 2))
+    else:
+        vel = np.asarray(scan.velocities, dtype=float)
+        if vel.shape != (n, 2):
+            raise InvalidScanError(f"velocities have shape {vel.shape}, expected ({n}, 2)")
+        if not np.all(np.isfinite(vel)):
+            raise InvalidScanError("velocities must be finite")
+    moving = _beam_flags("moving", scan.moving, n)
+    if moving is None:
+        moving = np.any(vel != 0.0, axis=1)
+    unconfirmed = _beam_flags("unconfirmed", scan.unconfirmed, n)
+    if unconfirmed is None:
+        unconfirmed = np.zeros(n, dtype=bool)
+
+    invalid = np.isnan(ranges) | (np.isfinite(ranges) & (ranges < 0.0))
+    n_invalid = int(np.count_nonzero(invalid))
+    if n_invalid > params.max_invalid_fraction * n or n_invalid == n:
+        raise InvalidScanError(
+            f"{n_invalid} of {n} beams invalid (NaN or negative), "
+            f"more than max_invalid_fraction = {params.max_invalid_fraction}"
+        )
+    valid = ~invalid
+    no_return = valid & (ranges > params.range_max)  # includes +inf
+    rho = np.clip(np.where(valid, ranges, params.range_max), params.range_min, params.range_max)
+    # sensing-limit points are where sensing ended, not bodies: static
+    moving = moving & ~no_return
+    unconfirmed = unconfirmed & ~no_return
+    vel = np.where(moving[:, None], vel, 0.0)
+
+    theta = scan.angles()
+    pts = np.stack([rho * np.cos(theta), rho * np.sin(theta)], axis=1)
+    return MeasurementSet(
+        points=pts[valid],
+        velocities=vel[valid],
+        moving=moving[valid],
+        unconfirmed=unconfirmed[valid],
+    )
