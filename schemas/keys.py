@@ -13,7 +13,7 @@ from typing import Final, Literal, get_args
 
 from schemas.errors import SchemaError
 
-__all__ = ["DEFAULT_NAMESPACE", "ROBOT_TOPICS", "KeySpace", "RobotTopic", "validate_id",
+__all__ = ["ANY", "DEFAULT_NAMESPACE", "ROBOT_TOPICS", "KeySpace", "RobotTopic", "validate_id",
            "validate_namespace"]
 
 DEFAULT_NAMESPACE: Final = "insetnav"
@@ -23,6 +23,10 @@ RobotTopic = Literal["scan", "pose", "goal", "cmd_vel", "plan", "status", "estop
 ROBOT_TOPICS: Final[frozenset[str]] = frozenset(get_args(RobotTopic))
 
 _ID_RE: Final = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+#: the id of a key expression that matches every robot (or human, or process) of a kind
+ANY: Final = "*"
 
 
 def validate_id(value: object) -> str:
@@ -53,8 +57,11 @@ class KeySpace:
 
     # -- per robot ------------------------------------------------------------------------
     def robot_prefix(self, robot_id: str) -> str:
-        """``NS/robot/ID``: everything an agent may declare lives below this."""
-        return f"{self.ns}/robot/{validate_id(robot_id)}"
+        """``NS/robot/ID``: everything an agent may declare lives below this.
+
+        ``robot_id`` may be :data:`ANY` for a key expression over every robot.
+        """
+        return f"{self.ns}/robot/{robot_id if robot_id == ANY else validate_id(robot_id)}"
 
     def robot(self, robot_id: str, topic: RobotTopic) -> str:
         """``NS/robot/ID/TOPIC`` for a topic in :data:`ROBOT_TOPICS`."""
@@ -85,7 +92,7 @@ class KeySpace:
 
     # -- shared ---------------------------------------------------------------------------
     def human_cmd_vel(self, human_id: str) -> str:
-        return f"{self.ns}/human/{validate_id(human_id)}/cmd_vel"
+        return f"{self.ns}/human/{human_id if human_id == ANY else validate_id(human_id)}/cmd_vel"
 
     def estop(self) -> str:
         """Fleet-wide emergency stop."""
@@ -105,7 +112,8 @@ class KeySpace:
 
     def alive(self, role: str, entity_id: str) -> str:
         """Liveliness token key ``NS/alive/ROLE/ID``."""
-        return f"{self.ns}/alive/{validate_id(role)}/{validate_id(entity_id)}"
+        entity = entity_id if entity_id == ANY else validate_id(entity_id)
+        return f"{self.ns}/alive/{validate_id(role)}/{entity}"
 
     def alive_all(self) -> str:
         return f"{self.ns}/alive/**"
