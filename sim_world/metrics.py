@@ -31,7 +31,7 @@ def pairwise_clearance(positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
             f"positions (K, 2) and radii (K,) expected, got {p.shape}, {r.shape}"
         )
     d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
-    out = d - r[:, None] - r[None, :]
+    out = d - (r[:, None] + r[None, :])  # grouped so that out is exactly symmetric
     np.fill_diagonal(out, np.inf)
     return out
 

@@ -47,7 +47,9 @@ def random_world(rng: np.random.Generator):
     discs = np.column_stack([rng.uniform(-2.5, 2.5, (n_disc, 2)), rng.uniform(0.05, 0.5, n_disc)])
     circles = np.column_stack([rng.uniform(-2.5, 2.5, (2, 2)), rng.uniform(0.05, 0.4, 2)])
     segs = rng.uniform(-2.5, 2.5, (int(rng.integers(0, 4)), 4))
-    smap = make_static_map((-3, -3, 3, 3), bool(rng.integers(0, 2)), circles.tolist(), segs.tolist())
+    smap = make_static_map(
+        (-3, -3, 3, 3), bool(rng.integers(0, 2)), circles.tolist(), segs.tolist()
+    )
     return discs, smap
 
 
@@ -118,7 +120,9 @@ def test_self_exclusion():
 def test_rep117_values():
     spec = LidarSpec(beams=4, range_min=0.2, range_max=3.0)
     smap = make_static_map((-10, -10, 10, 10), False, [(0.15, 0.0, 0.01)], [(0.0, 2.0, 1.0, 2.0)])
-    got = cast_scans(np.array([[0.0, 0.0, 0.0]]), spec, np.empty((0, 3)), np.array([-1]), smap, None)
+    got = cast_scans(
+        np.array([[0.0, 0.0, 0.0]]), spec, np.empty((0, 3)), np.array([-1]), smap, None
+    )
     # beams at -pi, -pi/2, 0, pi/2: nothing, nothing, too close (0.14 m), wall at 2 m
     assert np.isposinf(got[0, 0]) and np.isposinf(got[0, 1])
     assert np.isneginf(got[0, 2])
@@ -132,7 +136,9 @@ def test_rep117_values():
 def test_sensor_on_a_wall_and_collinear_ray():
     smap = make_static_map((-10, -10, 10, 10), False, [], [(1.0, 0.0, 3.0, 0.0)])
     spec = LidarSpec(beams=4, range_min=0.0, range_max=5.0)
-    got = cast_scans(np.array([[0.0, 0.0, 0.0]]), spec, np.empty((0, 3)), np.array([-1]), smap, None)
+    got = cast_scans(
+        np.array([[0.0, 0.0, 0.0]]), spec, np.empty((0, 3)), np.array([-1]), smap, None
+    )
     assert got[0, 2] == pytest.approx(1.0)  # the ray runs along the wall: hits its near end
     on = cast_scans(np.array([[2.0, 0.0, 0.0]]), spec, np.empty((0, 3)), np.array([-1]), smap, None)
     assert np.all(on[0, [0, 2]] == 0.0)
@@ -145,10 +151,17 @@ def wall_at_two() -> StaticMap:
 def test_noise_statistics():
     spec = LidarSpec(beams=181, range_min=0.1, range_max=50.0, fov=0.2, noise_std=0.02)
     poses = np.zeros((40, 3))
-    clean = cast_scans(poses, LidarSpec(181, 0.1, 50.0, 0.2), np.empty((0, 3)),
-                       np.full(40, -1), wall_at_two(), None)
-    noisy = cast_scans(poses, spec, np.empty((0, 3)), np.full(40, -1), wall_at_two(),
-                       np.random.default_rng(7))
+    clean = cast_scans(
+        poses,
+        LidarSpec(181, 0.1, 50.0, 0.2),
+        np.empty((0, 3)),
+        np.full(40, -1),
+        wall_at_two(),
+        None,
+    )
+    noisy = cast_scans(
+        poses, spec, np.empty((0, 3)), np.full(40, -1), wall_at_two(), np.random.default_rng(7)
+    )
     err = (noisy - clean).astype(np.float64).ravel()
     n = err.size
     assert abs(err.mean()) < 4 * 0.02 / math.sqrt(n)
@@ -158,8 +171,9 @@ def test_noise_statistics():
 def test_noise_never_negative():
     smap = make_static_map((-10, -10, 10, 10), False, [], [(0.005, -1.0, 0.005, 1.0)])
     spec = LidarSpec(beams=50, range_min=0.0, range_max=5.0, fov=0.5, noise_std=0.05)
-    got = cast_scans(np.zeros((200, 3)), spec, np.empty((0, 3)), np.full(200, -1), smap,
-                     np.random.default_rng(1))
+    got = cast_scans(
+        np.zeros((200, 3)), spec, np.empty((0, 3)), np.full(200, -1), smap, np.random.default_rng(1)
+    )
     assert np.all(np.isfinite(got)) and np.all(got >= 0.0)
     assert np.mean(got == 0.0) > 0.3  # clamped, not resampled or dropped
 
@@ -167,8 +181,14 @@ def test_noise_never_negative():
 def test_dropout_rate():
     p = 0.1
     spec = LidarSpec(beams=360, range_min=0.1, range_max=5.0, dropout=p)
-    got = cast_scans(np.zeros((50, 3)), spec, np.empty((0, 3)), np.full(50, -1), wall_at_two(),
-                     np.random.default_rng(11))
+    got = cast_scans(
+        np.zeros((50, 3)),
+        spec,
+        np.empty((0, 3)),
+        np.full(50, -1),
+        wall_at_two(),
+        np.random.default_rng(11),
+    )
     n = got.size
     rate = float(np.isnan(got).mean())
     assert abs(rate - p) < 4 * math.sqrt(p * (1 - p) / n)
@@ -213,5 +233,6 @@ def test_bad_inputs_rejected():
     with pytest.raises(InvalidInputError):
         cast_scans(np.zeros((1, 3)), clean, np.zeros((1, 3)), np.array([3]), empty_map(), None)
     with pytest.raises(InvalidInputError):
-        cast_scans(np.full((1, 3), np.nan), clean, np.zeros((1, 3)), np.array([0]), empty_map(),
-                   None)
+        cast_scans(
+            np.full((1, 3), np.nan), clean, np.zeros((1, 3)), np.array([0]), empty_map(), None
+        )
