@@ -1,0 +1,134 @@
+"""One agent's whole pipeline in the world frame: pure, no I/O, no clock.
+
+on_scan plans in the scan frame at the scan's stamp and adopts W in the world
+frame; on_pose runs the controller against the adopted W. The forward/reverse
+latch is taken at the first pose after adoption, i.e. when the robot actually
+starts towards W, so ``|sigma| <= pi/2`` and the omega bound hold even when the
+robot turned a little between the scan stamp and the plan.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agent.controller import choose_reverse, make_controller
+from agent.errors import InvalidPoseError, InvalidScanError
+from agent.params import NavigatorParams
+from agent.planner import Planner, PlanResult, validate_goal
+from agent.scan import ScanInput
+
+__all__ = ["Navigator", "validate_pose"]
+
+
+def validate_pose(pose: np.ndarray) -> np.ndarray:
+    """The pose as a finite float (3,) ``[x, y, yaw]`` array, or :class:`InvalidPoseError`."""
+    try:
+        p = np.asarray(pose, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InvalidPoseError(f"pose is not numeric: {err}") from None
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise InvalidPoseError(f"pose must be a finite [x, y, yaw], got {p.tolist()}")
+    return p
+
+
+class Navigator:
+    """Goal, adopted waypoint and latch of one robot; see the module docstring."""
+
+    def __init__(self, params: NavigatorParams) -> None:
+        self._p = params
+        self._planner = Planner(params)
+        k1, k2 = params.gains()
+        self._control = make_controller(
+            k1, k2, forward_only=params.forward_only, v_max=params.v_max, w_max=params.w_max
+        )
+        self._goal: np.ndarray | None = None
+        self._w: np.ndarray | None = None  # adopted waypoint, world frame (m)
+        self._r0 = 0.0
+        self._latched_goal = False
+        self._reverse: bool | None = None  # None until the first pose after adoption
+        self._holding = False
+
+    @property
+    def goal(self) -> np.ndarray | None:
+        return None if self._goal is None else self._goal.copy()
+
+    @property
+    def waypoint_world(self) -> np.ndarray | None:
+        """Adopted W (2,) m world frame, or None (no plan yet, or after :meth:`hold`)."""
+        return None if self._w is None else self._w.copy()
+
+    @property
+    def radius(self) -> float:
+        """R0 (m) of the adopted invariant disc; 0 when none is adopted."""
+        return self._r0 if self._w is not None else 0.0
+
+    def set_goal(self, goal_xy: np.ndarray) -> None:
+        """Set the goal (2,) m world frame; raises InvalidGoalError."""
+        self._goal = validate_goal(goal_xy).copy()
+        self._planner.reset()
+
+    def hold(self) -> None:
+        """Forget the adopted W: on_pose returns (0, 0) until the next plan."""
+        self._w = None
+        self._r0 = 0.0
+        self._reverse = None
+        self._holding = False
+        self._latched_goal = False
+
+    def arrived(self, pose: np.ndarray) -> bool:
+        """True when the robot centre is within goal_tolerance of the goal."""
+        if self._goal is None:
+            return False
+        p = validate_pose(pose)
+        return math.hypot(p[0] - self._goal[0], p[1] - self._goal[1]) <= self._p.goal_tolerance
+
+    def on_scan(
+        self, scan: ScanInput, pose_at_stamp: np.ndarray, stamp: float
+    ) -> PlanResult | None:
+        """Plan on a scan with the pose (3,) world at its stamp; None when there is no goal.
+
+        On an invalid scan the navigator holds (W = the robot's position, no motion)
+        and the InvalidScanError propagates.
+        """
+        pose = validate_pose(pose_at_stamp)
+        if self._goal is None:
+            return None
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = self._goal[0] - pose[0], self._goal[1] - pose[1]
+        goal_scan = np.array([c * dx + s * dy, -s * dx + c * dy])
+        try:
+            result = self._planner.plan(scan, goal_scan, stamp)
+        except InvalidScanError:
+            self._adopt(pose[:2].copy(), 0.0, holding=True)
+            raise
+        if result.status == "holding":
+            self._adopt(pose[:2].copy(), 0.0, holding=True)
+            return result
+        wx, wy = result.waypoint
+        w = np.array([pose[0] + c * wx - s * wy, pose[1] + s * wx + c * wy])
+        self._adopt(w, result.radius, holding=False)
+        # the planner returns the goal itself when it latches
+        self._latched_goal = bool(np.array_equal(result.waypoint, goal_scan))
+        if self._latched_goal:
+            self._w = self._goal.copy()  # exactly T, free of frame round trips
+        return result
+
+    def _adopt(self, w: np.ndarray, r0: float, holding: bool) -> None:
+        self._w = w
+        self._r0 = r0
+        self._reverse = None
+        self._holding = holding
+        self._latched_goal = False
+
+    def on_pose(self, pose: np.ndarray) -> tuple[float, float]:
+        """(v m/s, omega rad/s) against the adopted W; (0, 0) with no W, holding or arrived."""
+        p = validate_pose(pose)
+        if self._w is None or self._holding or self._r0 == 0.0:
+            return 0.0, 0.0
+        if self._latched_goal and self.arrived(p):
+            return 0.0, 0.0
+        if self._reverse is None:
+            self._reverse = choose_reverse(p, self._w, self._p.forward_only)
+        return self._control(p, self._w, self._reverse)

@@ -1,0 +1,44 @@
+"""Waypoint selection on the feasible set (NAVIGATOR_MATH section 3, paper eq. 7-8).
+
+The feasible centres on ray n are ``s u_n, 0 <= s <= D_n``; the closest to the
+goal T is ``s* = clamp(T.u_n, 0, D_n)``, and W is the closest of those over n.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["closest_on_rays", "right_side_mask"]
+
+
+def closest_on_rays(
+    directions: np.ndarray,
+    D: np.ndarray,
+    goal: np.ndarray,
+    allowed: np.ndarray | None = None,
+) -> tuple[int, float, float]:
+    """Index n, distance s* along ray n (m) and |T - W| (m) of the best feasible centre.
+
+    directions (N,) rad and D (N,) m in the scan frame, goal (2,) m scan frame;
+    allowed (N,) bool restricts the rays (at least one must be allowed). Ties go to
+    the lowest index.
+    """
+    cos_t, sin_t = np.cos(directions), np.sin(directions)
+    proj = goal[0] * cos_t + goal[1] * sin_t
+    s = np.clip(proj, 0.0, D)
+    # |T - s u|^2 = |T|^2 - 2 s T.u + s^2, clamped at 0 against rounding
+    dist2 = np.maximum(float(goal @ goal) - s * (2.0 * proj - s), 0.0)
+    if allowed is not None:
+        dist2 = np.where(allowed, dist2, np.inf)
+    n = int(np.argmin(dist2))
+    return n, float(s[n]), float(np.sqrt(dist2[n]))
+
+
+def right_side_mask(directions: np.ndarray, goal_bearing: float) -> np.ndarray:
+    """(N,) bool: directions within 90 degrees to the right of the goal bearing (exclusive of it).
+
+    Used by the stall fallback: every robot passing on its own right breaks the
+    symmetry of face-to-face encounters without any coordination.
+    """
+    rel = np.pi - np.mod(np.pi - (directions - goal_bearing), 2.0 * np.pi)
+    return (rel < 0.0) & (rel >= -0.5 * np.pi)
