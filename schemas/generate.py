@@ -56,6 +56,9 @@ def obstacle_clearance(points: np.ndarray, circles: np.ndarray, segments: np.nda
     return best
 
 
+_BATCH = 64  # candidates drawn (and obstacle-checked) per numpy call
+
+
 def _place(
     rng: np.random.Generator,
     n: int,
@@ -67,21 +70,24 @@ def _place(
     avoid: np.ndarray | None,
     max_draws: int,
 ) -> np.ndarray | None:
-    xmin, ymin, xmax, ymax = box
-    placed: list[np.ndarray] = []
-    for _ in range(max_draws):
-        if len(placed) == n:
-            break
-        p = np.array([rng.uniform(xmin, xmax), rng.uniform(ymin, ymax)])
-        if placed and np.min(np.linalg.norm(np.asarray(placed) - p, axis=1)) < min_separation:
-            continue
-        if obstacle_clearance(p[None, :], circles, segments)[0] < min_clearance:
-            continue
-        # the own start, so that every robot actually has to travel
-        if avoid is not None and np.linalg.norm(avoid[len(placed)] - p) < min_separation:
-            continue
-        placed.append(p)
-    return np.asarray(placed) if len(placed) == n else None
+    lo, hi = np.array(box[:2]), np.array(box[2:])
+    placed = np.empty((0, 2))
+    drawn = 0
+    while placed.shape[0] < n and drawn < max_draws:
+        batch = rng.uniform(lo, hi, size=(_BATCH, 2))
+        drawn += _BATCH
+        clear = obstacle_clearance(batch, circles, segments) >= min_clearance
+        for p in batch[clear]:
+            k = placed.shape[0]
+            if k == n:
+                break
+            if k and np.min(np.linalg.norm(placed - p, axis=1)) < min_separation:
+                continue
+            # the own start, so that every robot actually has to travel
+            if avoid is not None and np.linalg.norm(avoid[k] - p) < min_separation:
+                continue
+            placed = np.vstack([placed, p])
+    return placed if placed.shape[0] == n else None
 
 
 def random_positions(
@@ -92,15 +98,15 @@ def random_positions(
     min_clearance: float,
     circles: np.ndarray,
     segments: np.ndarray,
-    max_draws_per_robot: int = 2000,
+    max_draws_per_robot: int = 500,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Rejection-sample n starts and n goals uniformly in ``box`` (xmin, ymin, xmax, ymax).
 
     Starts are pairwise >= ``min_separation`` apart, goals likewise, every goal is at least
     ``min_separation`` from its own start, and every point is >= ``min_clearance`` from the
-    obstacle surfaces. Draw order: start points (x then y per draw), then n yaws uniform
-    in [-pi, pi), then goal points. Returns ``starts`` (n, 3), ``goals`` (n, 2), or None if
-    ``n * max_draws_per_robot`` draws were not enough.
+    obstacle surfaces. Draw order: start candidates in batches of 64 points (x, y), then
+    n yaws uniform in [-pi, pi), then goal candidates likewise. Returns ``starts`` (n, 3),
+    ``goals`` (n, 2), or None if ``n * max_draws_per_robot`` draws were not enough.
     """
     budget = n * max_draws_per_robot
     starts = _place(rng, n, box, min_separation, min_clearance, circles, segments, None, budget)
