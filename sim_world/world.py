@@ -123,7 +123,7 @@ class World:
         self._scan_phase: dict[str, float] = {}
         self.metrics = MetricsAccumulator([], np.empty((0, 2)), np.empty(0), scenario_name, seed)
         for spec in bodies:
-            self.add_body(spec, _account=False)
+            self.add_body(spec)
         self._account()
 
     # ---------------------------------------------------------------- bodies
@@ -139,7 +139,7 @@ class World:
     def spec(self, body_id: str) -> BodySpec:
         return self._specs[self._index(body_id)]
 
-    def add_body(self, spec: BodySpec, _account: bool = True) -> None:
+    def add_body(self, spec: BodySpec) -> None:
         """Add a body at its start pose; raises on an id clash or an occupied/outside start."""
         if any(s.id == spec.id for s in self._specs):
             raise DuplicateBodyError(f"body {spec.id!r} already exists")
