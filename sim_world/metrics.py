@@ -131,7 +131,9 @@ class MetricsAccumulator:
         radii: np.ndarray,
         smap: StaticMap,
     ) -> list[CollisionEvent]:
-        """Account one instant. positions, velocities: (K, 2) m, m/s; radii (K,) m.
+        """Account one instant for every body present.
+
+        ids, kinds ("robot" | "human"): (K,); positions, velocities: (K, 2) m, m/s; radii (K,) m.
 
         Returns the collisions that started at this instant.
         """
@@ -141,7 +143,11 @@ class MetricsAccumulator:
         k = len(ids)
         if p.shape != (k, 2) or v.shape != (k, 2) or r.shape != (k,) or len(kinds) != k:
             raise InvalidInputError("ids, kinds, positions, velocities and radii disagree in size")
-        tracked = np.array([i in self._tracks for i in ids], dtype=bool)
+        # only robots get metrics rows; a human sharing a robot's id is still just an obstacle
+        tracked = np.array(
+            [kind == "robot" and i in self._tracks for i, kind in zip(ids, kinds, strict=True)],
+            dtype=bool,
+        )
         for j in np.flatnonzero(tracked):
             self._advance_path(t, self._tracks[ids[j]], p[j])
         if not tracked.any():

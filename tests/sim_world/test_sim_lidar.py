@@ -81,7 +81,7 @@ def empty_map() -> StaticMap:
     return make_static_map((-10, -10, 10, 10), False, [], [])
 
 
-def one_beam(angle: float = 0.0) -> LidarSpec:
+def one_beam() -> LidarSpec:
     return LidarSpec(beams=1, range_min=0.1, range_max=5.0, fov=1e-3)
 
 
