@@ -67,10 +67,14 @@ def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
     tick = min(0.05, runtime.params.pose_timeout_s / 2)
     while not stop.is_set():
         inbox.wait(tick)
+        started = time.monotonic()
         for item in inbox.drain():
             if item.msg is None:
                 continue
             _dispatch(runtime, item.name, item.msg, cmd_pub, plan_pub)
+        busy = time.monotonic() - started
+        if busy > 1.0 / runtime.params.scan_rate_hz:
+            _log.warning("handling one batch of input took %.0f ms", busy * 1e3)
         stale_cmd = runtime.watchdog()
         if stale_cmd is not None:
             cmd_pub.put(stale_cmd)

@@ -28,6 +28,12 @@ COMMANDS: dict[str, str] = {
     "status": "deploy.operator",
     "plan": "deploy.plan_cmd",
     "bench": "deploy.bench",
+    "ros2-bridge": "deploy.ros2_bridge",
+    "lab-config": "deploy.lab_config",
+    "human": "sim_world.human_node",
+    "record": "deploy.recorder",
+    "viz": "deploy.viz",
+    "report": "deploy.report",
 }
 
 #: exit code for bad arguments, scenario or config files (nothing was started)
@@ -43,7 +49,13 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     modules = [COMMANDS[only]] if only in COMMANDS else list(dict.fromkeys(COMMANDS.values()))
     for name in modules:
-        importlib.import_module(name).register(sub)
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name != name:
+                raise
+            continue  # a subcommand not built yet is simply not offered
+        module.register(sub)
     return parser
 
 

@@ -77,7 +77,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     if "goal" in subparsers.choices:
         return
     goal = subparsers.add_parser("goal", help="set a robot's goal in a running session")
-    goal.add_argument("--id", required=True)
+    goal.add_argument("id", help="robot id")
     goal.add_argument("x", type=float)
     goal.add_argument("y", type=float)
     goal.add_argument("--tolerance", type=float, default=0.05)
@@ -85,8 +85,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     goal.set_defaults(func=_goal)
 
     stop = subparsers.add_parser("stop", help="engage (or --release) the latched e-stop")
-    stop.add_argument("--id", help="one robot (default: every robot)")
-    stop.add_argument("--release", action="store_true")
+    which = stop.add_mutually_exclusive_group()
+    which.add_argument("id", nargs="?", help="one robot")
+    which.add_argument("--all", action="store_true", help="every robot (the default)")
+    stop.add_argument("--release", action="store_true", help="release instead of engage")
     stop.add_argument("--reason", default="")
     add_connect_args(stop)
     stop.set_defaults(func=_stop)

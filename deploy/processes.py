@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from schemas.connect import PARENT_PID_ENV
+
 __all__ = ["Child", "ProcessGroup", "insetnav_argv"]
 
 
@@ -38,7 +40,8 @@ class ProcessGroup:
     def start(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None) -> Child:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = (self.log_dir / f"{name}.log").open("wb")
-        child_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        child_env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_PID_ENV: str(os.getpid()),
+                     **(env or {})}
         # Own process group: a Ctrl-C in the terminal reaches the launcher only, which then
         # shuts the children down in order instead of all at once.
         process = subprocess.Popen(list(argv), stdout=log, stderr=subprocess.STDOUT,

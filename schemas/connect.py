@@ -17,6 +17,7 @@ from dataclasses import dataclass
 __all__ = [
     "DEFAULT_ENDPOINT",
     "DEFAULT_NAMESPACE",
+    "PARENT_PID_ENV",
     "ConnectOptions",
     "add_connect_args",
     "options_from_args",
@@ -101,7 +102,25 @@ def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
     return config
 
 
+#: set by a launcher in its children's environment: they stop when that process is gone
+PARENT_PID_ENV = "INSETNAV_PARENT_PID"
+
+
 def stop_on_signals(stop: threading.Event) -> None:
-    """SIGINT/SIGTERM set ``stop``, so a process leaves its loop and closes its session."""
+    """SIGINT/SIGTERM set ``stop``, so a process leaves its loop and closes its session.
+
+    A child of ``insetnav up`` also stops when its launcher is gone, even if the
+    launcher was killed with SIGKILL: no orphans are left driving robots.
+    """
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    parent = os.environ.get(PARENT_PID_ENV)
+    if parent and parent.isdigit():
+        threading.Thread(target=_watch_parent, args=(int(parent), stop), daemon=True,
+                         name="parent-watch").start()
+
+
+def _watch_parent(parent_pid: int, stop: threading.Event) -> None:
+    while not stop.wait(0.5):
+        if os.getppid() != parent_pid:
+            stop.set()
