@@ -44,6 +44,7 @@ __all__ = [
     "RobotConfig",
     "RobotDefaults",
     "Scenario",
+    "ScenarioError",
     "SegmentObstacle",
     "SensorConfig",
     "SimConfig",
