@@ -194,3 +194,14 @@ def test_lone_robot_in_open_space_has_no_clearance_value():
     feed(m, np.zeros((2, 2)))
     d = m.to_dict({}, {})
     assert d["min_clearance_m"] is None and d["robots"]["r1"]["min_clearance_m"] is None
+
+
+def test_mean_curvature_is_averaged_over_path_length():
+    # a quarter turn of radius 0.5 followed by a straight 2 m: kappa 2 over pi/4 m, 0 over 2 m
+    a = np.linspace(0, math.pi / 2, 800)
+    arc = np.column_stack([0.5 * np.sin(a), 0.5 - 0.5 * np.cos(a)])
+    line = np.column_stack([np.full(2000, 0.5), 0.5 + np.linspace(0, 2, 2000)])
+    m = acc()
+    feed(m, np.vstack([arc, line]))
+    expected = 2.0 * (math.pi / 4) / (math.pi / 4 + 2.0)
+    assert m.to_dict({}, {})["robots"]["r1"]["mean_curvature"] == pytest.approx(expected, rel=0.02)
