@@ -95,16 +95,20 @@ def _split(
     radii = np.full(pts.shape[0], r)
     radii[ms.unconfirmed] = worst_r
     swept = np.zeros(pts.shape[0], dtype=bool)
+    # sweeps shorter than a nanometre are static points inflated by their sweep (exact
+    # bound, and it keeps |v|^2 away from underflow in the closed form)
+    short = speed * horizon <= 1e-9
     if mode == "exact":
-        swept = moving & (speed > 0.0)
+        swept = moving & ~short
+        radii[moving & short] = r + speed[moving & short] * horizon
         sweep_v = vel
     elif mode == "speed_only":
         radii[moving] = r + speed[moving] * horizon
         sweep_v = vel
     elif mode == "direction_only":
-        swept = moving & (speed > 0.0)
+        swept = moving & (speed > 1e-12)  # below that the direction is noise
         radii[moving & ~swept] = worst_r  # direction unknown too: nothing better than worst case
-        scale = np.divide(v_max_obstacle, speed, out=np.zeros_like(speed), where=speed > 0.0)
+        scale = np.divide(v_max_obstacle, speed, out=np.zeros_like(speed), where=swept)
         sweep_v = vel * scale[:, None]
     else:  # worst_case
         radii[moving] = worst_r
