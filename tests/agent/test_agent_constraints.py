@@ -104,10 +104,12 @@ def test_interior_minimum_is_found() -> None:
 def test_static_rule_closed_form() -> None:
     ms = MeasurementSet(np.array([[2.0, 0.0]]), np.zeros((1, 2)), np.zeros(1, bool),
                         np.zeros(1, bool))
-    D = compute_D(ms, np.array([0.0, np.pi / 2, np.pi]), R, T, "exact", V_OBS, RANGE_MAX)
+    D = compute_D(ms, np.array([0.0, np.pi / 3, np.pi / 2, np.pi]), R, T, "exact", V_OBS,
+                  RANGE_MAX)
     assert D[0] == pytest.approx((2.0 - R) / 2)
-    assert D[1] == pytest.approx((4 - R * R) / (2 * R))
-    assert D[2] == RANGE_MAX  # behind: never limits
+    assert D[1] == pytest.approx((4 - R * R) / (2 * (1.0 + R)))
+    assert D[2] == RANGE_MAX  # (4 - r^2) / 2r = 14.7 m, clipped to range_max
+    assert D[3] == RANGE_MAX  # behind: never limits
 
 
 def test_point_inside_inflated_robot_blocks_everything() -> None:
