@@ -1,0 +1,115 @@
+"""The controller integrated finely (RK4, 1 kHz) from many starts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.controller import choose_reverse, make_controller, make_fleet_controller, wrap_angle
+from agent.errors import InvalidParamsError
+from agent.params import NavigatorParams
+
+DT = 1e-3
+
+
+def _rk4(ctrl, x, w, rev, steps):
+    """Integrate the unicycle under ctrl; yields (state, v, omega) per step."""
+    def f(s):
+        v, om = ctrl(s, w, rev)
+        return np.stack([v * np.cos(s[:, 2]), v * np.sin(s[:, 2]), om], axis=1), v, om
+    for _ in range(steps):
+        k1, v, om = f(x)
+        k2, _, _ = f(x + 0.5 * DT * k1)
+        k3, _, _ = f(x + 0.5 * DT * k2)
+        k4, _, _ = f(x + DT * k3)
+        x = x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        yield x, v, om
+
+
+def _starts(n, rng):
+    r0 = rng.uniform(0.05, 3.0, n)
+    ang = rng.uniform(-np.pi, np.pi, n)
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    return np.stack([r0 * np.cos(ang), r0 * np.sin(ang), yaw], axis=1)
+
+
+def _sigma(x, w, rev, forward_only):
+    psi = wrap_angle(x[:, 2] - np.arctan2(x[:, 1] - w[:, 1], x[:, 0] - w[:, 0]))
+    sg = np.where(psi >= 0, 1.0, -1.0)
+    return np.where(rev & (not forward_only), psi, psi - sg * np.pi)
+
+
+@pytest.mark.parametrize("forward_only", [False, True])
+def test_bounds_monotone_R_and_finite_time_sigma(forward_only: bool) -> None:
+    p = NavigatorParams(forward_only=forward_only)
+    k1, k2 = p.gains()
+    ctrl = make_fleet_controller(k1, k2, forward_only=forward_only, v_max=p.v_max, w_max=p.w_max)
+    rng = np.random.default_rng(3)
+    x = _starts(300, rng)
+    w = np.zeros((300, 2))
+    rev = np.array([choose_reverse(s, w[0], forward_only) for s in x])
+    sigma0 = np.abs(_sigma(x, w, rev, forward_only))
+    t_reach = 2 * np.sqrt(sigma0) / k2  # sigma' = -k2 sqrt|sigma| sgn(sigma)
+    bound_w = k2 * (math.sqrt(math.pi) if forward_only else math.sqrt(math.pi / 2)) + k1
+    assert bound_w <= p.w_max + 1e-9
+    r_prev = np.hypot(x[:, 0], x[:, 1])
+    r_start = r_prev.copy()
+    reached = np.zeros(300, bool)
+    for i, (xs, v, om) in enumerate(_rk4(ctrl, x, w, rev, 4000), start=1):
+        assert np.all(np.abs(v) <= k1 + 1e-12)
+        assert np.all(np.abs(om) <= bound_w + 1e-9)
+        r = np.hypot(xs[:, 0], xs[:, 1])
+        # R never increases (1e-9 m: RK4 stages straddling the forward-only v switch)
+        assert np.all(r <= r_prev + 1e-9)
+        r_prev = r
+        due = i * DT >= t_reach + 0.02
+        sig = np.abs(_sigma(xs, w, rev, forward_only))
+        reached |= due & (sig < 1e-3)
+        assert np.all(sig[due] < 1e-3), "sigma must be 0 after 2 sqrt|sigma0| / K2"
+    assert reached.all()
+    assert np.all(r_prev < r_start)
+
+
+def test_converges_onto_waypoint() -> None:
+    ctrl = make_fleet_controller(1.0, 3.0)
+    rng = np.random.default_rng(4)
+    x = _starts(100, rng)
+    w = rng.uniform(-1, 1, (100, 2))
+    x[:, :2] += w
+    rev = np.array([choose_reverse(s, ww, False) for s, ww in zip(x, w, strict=True)])
+    for xs, _, _ in _rk4(ctrl, x, w, rev, 8000):
+        pass
+    assert np.max(np.hypot(xs[:, 0] - w[:, 0], xs[:, 1] - w[:, 1])) < 1e-2
+
+
+def test_scalar_controller_matches_fleet_and_is_regular_at_R0() -> None:
+    c = make_controller(0.22, 2.0)
+    f = make_fleet_controller(0.22, 2.0)
+    pose, w = np.array([1.0, 0.5, 2.0]), np.array([0.2, -0.1])
+    v, om = c(pose, w, True)
+    fv, fom = f(pose[None], w[None], np.array([True]))
+    assert (v, om) == (float(fv[0]), float(fom[0]))
+    v0, om0 = c(np.array([0.3, 0.3, 0.4]), np.array([0.3, 0.3]), True)
+    assert v0 == 0.0 and math.isfinite(om0)
+    # reverse latch: facing away from W drives backwards, facing it drives forwards
+    assert c(np.array([1.0, 0.0, 0.0]), np.zeros(2), True)[0] < 0
+    assert c(np.array([1.0, 0.0, math.pi]), np.zeros(2), False)[0] > 0
+
+
+def test_choose_reverse_latch() -> None:
+    w = np.zeros(2)
+    assert choose_reverse(np.array([1.0, 0.0, 0.0]), w, False)  # faced away
+    assert not choose_reverse(np.array([1.0, 0.0, math.pi]), w, False)  # faced W
+    assert not choose_reverse(np.array([1.0, 0.0, 0.0]), w, True)  # forward-only
+
+
+@pytest.mark.parametrize(
+    ("k1", "k2", "kw"),
+    [(0.3, 1.0, {"v_max": 0.22}), (0.22, 2.2, {"w_max": 2.84}), (0.0, 1.0, {}),
+     (0.1, float("nan"), {}), (0.22, 1.5, {"w_max": 2.84, "forward_only": True})],
+)
+def test_gains_checked_against_limits(k1, k2, kw) -> None:
+    with pytest.raises(InvalidParamsError):
+        make_controller(k1, k2, **kw)

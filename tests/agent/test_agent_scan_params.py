@@ -1,0 +1,84 @@
+"""Scan preprocessing rules and the parameters model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.errors import InvalidParamsError, InvalidScanError
+from agent.params import NavigatorParams, load_params, params_from_mapping
+from agent.scan import ScanInput, measurement_points
+
+
+def test_rep117_rules() -> None:
+    p = NavigatorParams()
+    ranges = np.array([np.inf, -np.inf, np.nan, 9.0, 0.05, 2.0])
+    vel = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.5, 0.5], [0.0, 0.0], [0.2, 0.0]])
+    ms = measurement_points(ScanInput(ranges, 0.0, 0.5, velocities=vel), p)
+    rho = np.hypot(ms.points[:, 0], ms.points[:, 1])
+    assert rho == pytest.approx([8.0, 0.16, 8.0, 0.16, 2.0])  # NaN dropped
+    assert ms.moving.tolist() == [False, False, False, False, True]  # sensing limits static
+    assert np.all(ms.velocities[:4] == 0)
+    assert math.atan2(ms.points[4, 1], ms.points[4, 0]) == pytest.approx(2.5)
+
+
+def test_too_many_invalid_beams() -> None:
+    p = NavigatorParams(max_invalid_fraction=0.25)
+    ranges = np.array([1.0, np.nan, np.nan, 1.0])
+    with pytest.raises(InvalidScanError, match="invalid"):
+        measurement_points(ScanInput(ranges, 0.0, 0.1), p)
+
+
+def test_flags_shape_checked() -> None:
+    with pytest.raises(InvalidScanError, match="moving"):
+        measurement_points(ScanInput(np.ones(4), 0.0, 0.1, moving=np.ones(3, bool)),
+                           NavigatorParams())
+
+
+def test_defaults_are_turtlebot3_burger_and_gains_fit_limits() -> None:
+    p = NavigatorParams()
+    assert (p.r_body, p.v_max, p.w_max, p.range_min, p.range_max) == (
+        0.105, 0.22, 2.84, 0.16, 8.0)
+    k1, k2 = p.gains()
+    assert k1 <= p.v_max
+    assert k2 * math.sqrt(math.pi / 2) + k1 == pytest.approx(p.w_max)
+    f = NavigatorParams(forward_only=True)
+    k1f, k2f = f.gains()
+    assert k2f * math.sqrt(math.pi) + k1f == pytest.approx(f.w_max)
+    assert p.horizon == pytest.approx(0.25)
+    assert p.r_inflated == pytest.approx(0.135)
+
+
+def test_unknown_key_named() -> None:
+    with pytest.raises(InvalidParamsError, match="unknown key 'v_maxx'"):
+        params_from_mapping({"v_maxx": 1.0})
+
+
+@pytest.mark.parametrize("bad", [{"k1": 0.5}, {"k2": 3.0}, {"range_min": 9.0}, {"v_max": -1},
+                                 {"velocity_mode": "psychic"}])
+def test_bad_values_rejected(bad) -> None:
+    with pytest.raises(InvalidParamsError, match=next(iter(bad)) if "k" not in bad else "k"):
+        params_from_mapping(bad)
+
+
+def test_frozen() -> None:
+    p = NavigatorParams()
+    with pytest.raises(ValueError):
+        p.v_max = 1.0  # type: ignore[misc]
+
+
+def test_load_toml(tmp_path) -> None:
+    f = tmp_path / "p.toml"
+    f.write_text('velocity_mode = "worst_case"\nr_margin = 0.05\n')
+    assert load_params(f).velocity_mode == "worst_case"
+    g = tmp_path / "a.toml"
+    g.write_text('[agent]\nforward_only = true\n')
+    assert load_params(g).forward_only
+    h = tmp_path / "b.toml"
+    h.write_text('bogus = 1\n')
+    with pytest.raises(InvalidParamsError, match="bogus"):
+        load_params(h)
+    with pytest.raises(InvalidParamsError, match="cannot read"):
+        load_params(tmp_path / "missing.toml")
