@@ -16,7 +16,7 @@ from agent.controller import choose_reverse
 from agent.errors import InvalidGoalError
 from agent.params import NavigatorParams
 from agent.scan import ScanInput, measurement_points
-from agent.waypoint import closest_on_rays, right_side_mask
+from agent.waypoint import closest_on_rays, side_step
 
 __all__ = ["STATUSES", "PlanResult", "Planner", "validate_goal"]
 
@@ -24,6 +24,8 @@ __all__ = ["STATUSES", "PlanResult", "Planner", "validate_goal"]
 STATUSES = ("ok", "latched", "holding", "margin_relaxed", "stalled")
 
 _ORIGIN_POSE = np.zeros(3)
+#: longest move (m) the stall fallback takes in one planning instance
+_SIDE_STEP_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -93,8 +95,11 @@ class Planner:
             )
 
         status = "ok"
-        D = d_for(p.r_inflated)
-        if not np.any(D > 0.0) and p.r_margin > 0.0:
+        # Never plan an obstacle into the LiDAR's blind zone: a reading below range_min
+        # is only known to be "at range_min or closer", so once inside it the robot
+        # would creep on an optimistic range. The margin-free retry still uses r_body.
+        D = d_for(max(p.r_inflated, p.range_min))
+        if not np.any(D > 0.0):
             D = d_for(p.r_body)
             status = "margin_relaxed"
         if not np.any(D > 0.0):
@@ -111,9 +116,9 @@ class Planner:
             waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
 
         if self._stalled(dist, stamp):
-            allowed = right_side_mask(directions, bearing) & (D > 0.0)
-            if np.any(allowed):
-                n, s, _ = closest_on_rays(directions, D, g, allowed)
+            step = side_step(directions, D, bearing, _SIDE_STEP_M)
+            if step is not None:
+                n, s = step
                 waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
                 status = "stalled"
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["closest_on_rays", "right_side_mask"]
+__all__ = ["closest_on_rays", "right_side_mask", "side_step"]
 
 
 def closest_on_rays(
@@ -35,10 +35,28 @@ def closest_on_rays(
 
 
 def right_side_mask(directions: np.ndarray, goal_bearing: float) -> np.ndarray:
-    """(N,) bool: directions within 90 degrees to the right of the goal bearing (exclusive of it).
+    """(N,) bool: directions strictly to the right of the goal bearing (rel in [-pi, 0)).
 
     Used by the stall fallback: every robot passing on its own right breaks the
     symmetry of face-to-face encounters without any coordination.
     """
     rel = np.pi - np.mod(np.pi - (directions - goal_bearing), 2.0 * np.pi)
-    return (rel < 0.0) & (rel >= -0.5 * np.pi)
+    return rel < 0.0
+
+
+def side_step(
+    directions: np.ndarray, D: np.ndarray, goal_bearing: float, step: float
+) -> tuple[int, float] | None:
+    """Stall fallback: the right-side ray with the longest useful move, or None.
+
+    W = s u_n with ``s = min(D_n, step)`` (so W stays in the feasible set), scored
+    ``s * (1 + cos(rel_n))``: long moves first, towards the goal where possible,
+    backing off to the right (never straight back) when pressed against an obstacle.
+    """
+    rel = np.pi - np.mod(np.pi - (directions - goal_bearing), 2.0 * np.pi)
+    s = np.minimum(D, step)
+    score = np.where(rel < 0.0, s * (1.0 + np.cos(rel)), 0.0)
+    n = int(np.argmax(score))
+    if score[n] <= 0.0:
+        return None
+    return n, float(s[n])

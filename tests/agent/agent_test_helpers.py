@@ -54,15 +54,20 @@ def brute_obstacles(points: np.ndarray, velocities: np.ndarray, moving: np.ndarr
     for p, v, mv in zip(points, velocities, moving, strict=True):
         speed = float(np.hypot(*v))
         if not mv:
-            qs.append(p[None]); rs.append([r])
+            qs.append(p[None])
+            rs.append([r])
         elif mode == "exact":
-            qs.append(p + taus[:, None] * v); rs.append(np.full(n_tau, r))
+            qs.append(p + taus[:, None] * v)
+            rs.append(np.full(n_tau, r))
         elif mode == "speed_only":
-            qs.append(p[None]); rs.append([r + speed * horizon])
+            qs.append(p[None])
+            rs.append([r + speed * horizon])
         elif mode == "direction_only" and speed > 1e-12:
-            qs.append(p + taus[:, None] * (v * v_obs / speed)); rs.append(np.full(n_tau, r))
+            qs.append(p + taus[:, None] * (v * v_obs / speed))
+            rs.append(np.full(n_tau, r))
         else:
-            qs.append(p[None]); rs.append([r + v_obs * horizon])
+            qs.append(p[None])
+            rs.append([r + v_obs * horizon])
     return np.concatenate(qs), np.concatenate(rs)
 
 

@@ -70,35 +70,35 @@ def test_D_free_and_tight_for_every_mode(mode: str, data: tuple[ScanInput, float
 def test_swept_closed_form_matches_dense_tau(px, py, vx, vy, theta) -> None:
     p, v = np.array([[px, py]]), np.array([[vx, vy]])
     ms = MeasurementSet(p, v, np.array([True]), np.array([False]))
-    D = compute_D(ms, np.array([theta]), R, T, "exact", V_OBS, RANGE_MAX)[0]
+    got = compute_D(ms, np.array([theta]), R, T, "exact", V_OBS, RANGE_MAX)[0]
     taus = np.linspace(0.0, T, 20001)
     q = p + taus[:, None] * v
     u = np.array([np.cos(theta), np.sin(theta)])
     if np.min(np.hypot(q[:, 0], q[:, 1])) <= R + 1e-9:
-        assert D == 0.0 or np.min(np.hypot(q[:, 0], q[:, 1])) > R - 1e-6
+        assert got == 0.0 or np.min(np.hypot(q[:, 0], q[:, 1])) > R - 1e-6
         return
     a = q @ u + R
     b = np.einsum("ij,ij->i", q, q) - R * R
     g = np.where(a > 0, b / (2 * np.where(a > 0, a, 1.0)), np.inf)
     d_ref = min(float(g.min()), RANGE_MAX)
     # dense sampling can only overestimate the minimum, by at most a second-order amount
-    assert D <= d_ref + 1e-9
-    assert D >= d_ref - 1e-6 * max(1.0, d_ref)
+    assert got <= d_ref + 1e-9
+    assert got >= d_ref - 1e-6 * max(1.0, d_ref)
 
 
 def test_interior_minimum_is_found() -> None:
     # a point crossing in front of the robot: its closest approach to the ray is mid-horizon
     p, v = np.array([[1.0, -0.3]]), np.array([[0.0, 2.4]])
     ms = MeasurementSet(p, v, np.array([True]), np.array([False]))
-    D = compute_D(ms, np.array([0.0]), R, T, "exact", V_OBS, RANGE_MAX)[0]
+    got = compute_D(ms, np.array([0.0]), R, T, "exact", V_OBS, RANGE_MAX)[0]
     ends = MeasurementSet(np.vstack([p, p + T * v]), np.zeros((2, 2)),
                           np.zeros(2, bool), np.zeros(2, bool))
     d_ends = compute_D(ends, np.array([0.0]), R, T, "exact", V_OBS, RANGE_MAX)[0]
     static_mid = MeasurementSet(np.array([[1.0, 0.0]]), np.zeros((1, 2)),
                                 np.zeros(1, bool), np.zeros(1, bool))
     d_mid = compute_D(static_mid, np.array([0.0]), R, T, "exact", V_OBS, RANGE_MAX)[0]
-    assert D == pytest.approx(d_mid, abs=1e-12)  # (1 - r)/2 at tau = 0.125
-    assert D < d_ends - 0.03  # the ends alone would miss the closest approach
+    assert got == pytest.approx(d_mid, abs=1e-12)  # (1 - r)/2 at tau = 0.125
+    assert got < d_ends - 0.03  # the ends alone would miss the closest approach
 
 
 def test_static_rule_closed_form() -> None:
@@ -121,5 +121,5 @@ def test_point_inside_inflated_robot_blocks_everything() -> None:
 def test_unconfirmed_points_use_worst_case_in_exact_mode() -> None:
     p = np.array([[2.0, 0.0]])
     ms = MeasurementSet(p, np.zeros((1, 2)), np.array([True]), np.array([True]))
-    D = compute_D(ms, np.array([0.0]), R, T, "exact", V_OBS, RANGE_MAX)[0]
-    assert D == pytest.approx((2.0 - (R + V_OBS * T)) / 2)
+    got = compute_D(ms, np.array([0.0]), R, T, "exact", V_OBS, RANGE_MAX)[0]
+    assert got == pytest.approx((2.0 - (R + V_OBS * T)) / 2)

@@ -79,7 +79,8 @@ def test_converges_onto_waypoint() -> None:
     w = rng.uniform(-1, 1, (100, 2))
     x[:, :2] += w
     rev = np.array([choose_reverse(s, ww, False) for s, ww in zip(x, w, strict=True)])
-    for xs, _, _ in _rk4(ctrl, x, w, rev, 8000):
+    xs = x
+    for xs, _, _ in _rk4(ctrl, x, w, rev, 8000):  # noqa: B007 - keep the final state
         pass
     assert np.max(np.hypot(xs[:, 0] - w[:, 0], xs[:, 1] - w[:, 1])) < 1e-2
 

@@ -42,7 +42,8 @@ def test_waypoint_is_the_closest_feasible_point(ranges, gx, gy) -> None:
     # W is inside the feasible set: on some ray within its D
     ang = np.arctan2(res.waypoint[1], res.waypoint[0])
     on_ray = np.isclose(np.cos(res.directions - ang), 1.0, atol=1e-12) | (res.radius == 0)
-    assert np.any(on_ray & (res.D >= res.radius - 1e-12))
+    feasible = res.D - res.radius >= -1e-12
+    assert np.any(on_ray & feasible)
     assert res.radius == pytest.approx(float(np.hypot(*res.waypoint)))
 
 
