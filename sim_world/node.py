@@ -95,9 +95,13 @@ class SimNode:
             range_max=spec.range_max,
         )
         keys = self.keys
-        bus.subscribe(self.inbox, keys.robot_cmd_vel("*"), Twist2D, "cmd_vel")
+        # Lockstep matches answers by stamp, so none may be overwritten by a later command
+        # (e.g. an agent's watchdog stop) before this loop has read it.
+        backlog = 64 if lockstep else 0
+        bus.subscribe(self.inbox, keys.robot_cmd_vel("*"), Twist2D, "cmd_vel",
+                      keep_every=backlog)
         bus.subscribe(self.inbox, keys.human_cmd_vel("*"), Twist2D, "human_cmd_vel")
-        bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan")
+        bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=backlog)
         bus.subscribe(self.inbox, keys.estop(), EStop, "estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
         self.scan_pubs = {rid: bus.publisher(keys.robot_scan(rid), LaserScan)
@@ -112,6 +116,7 @@ class SimNode:
         self._frame_number = 0
         self._trajectory: list[tuple[float, str, float, float, float]] = []
         self._arrived: set[str] = set()
+        self._last_answer: dict[str, float | None] = {}
 
     # -- inputs -----------------------------------------------------------------------
     def _apply(self, items: list[Received], answers_for: float | None) -> set[str]:
@@ -130,6 +135,8 @@ class SimNode:
                 item.key.rsplit("/", 2)[-2])
             if body_id is None:
                 continue
+            if item.name == "cmd_vel":
+                self._last_answer[body_id] = msg.answers_stamp
             if self.lockstep and item.name == "cmd_vel" and msg.answers_stamp != answers_for:
                 continue  # only answers to this step's pose count in lockstep
             v, omega = (0.0, 0.0) if self.estopped else (msg.v, msg.omega)
@@ -155,8 +162,9 @@ class SimNode:
                 return
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                _log.warning("lockstep: no %s answer for t=%.3f from %s", kind, stamp,
-                             sorted(pending))
+                last = {rid: self._last_answer.get(rid) for rid in sorted(pending)}
+                _log.warning("lockstep: no %s answer for t=%.3f from %s (last answers %s)",
+                             kind, stamp, sorted(pending), last)
                 return
             self.inbox.wait(remaining)
             items = self.inbox.drain()
