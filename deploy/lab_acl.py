@@ -72,18 +72,24 @@ def _rule(rule_id: str, flow: str, messages: Sequence[str], key_exprs: Sequence[
             "key_exprs": list(key_exprs)}
 
 
-def _rules(user: str, grant: Grant) -> list[dict[str, Any]]:
+def _rules(user: str, grant: Grant, ns: str) -> list[dict[str, Any]]:
+    # A publisher sends only while it knows of a matching subscriber, and a subscription
+    # such as the sim's NS/robot/*/cmd_vel or a recorder's NS/** is included in no key of
+    # a robot: writers must be told of every subscription in the namespace. A declaration
+    # carries no data, and what may be put stays limited by the ingress rules.
+    seen_subs = [f"{ns}/**"]
     latched_read = [*grant.read_latched, *_adv(grant.read_latched)]
     latched_write = [*grant.write_latched, *_adv(grant.write_latched)]
     specs: list[tuple[str, str, Sequence[str], Sequence[str]]] = [
         ("read-in", "ingress", _READ_IN, grant.read),
         ("read-out", "egress", _READ_OUT, grant.read),
         ("write-in", "ingress", _WRITE_IN, grant.write),
-        ("write-out", "egress", _WRITE_OUT, grant.write),
+        ("write-out", "egress", _WRITE_OUT, seen_subs if grant.write else ()),
         ("latched-read-in", "ingress", _ADV_READ_IN, latched_read),
         ("latched-read-out", "egress", _ADV_READ_OUT, latched_read),
         ("latched-write-in", "ingress", _ADV_WRITE_IN, latched_write),
         ("latched-write-out", "egress", _ADV_WRITE_OUT, latched_write),
+        ("latched-write-subs", "egress", _WRITE_OUT, seen_subs if latched_write else ()),
         ("token-in", "ingress", ("liveliness_token",), grant.tokens),
         ("token-out", "egress", ("declare_liveliness_subscriber", "liveliness_query"),
          grant.tokens),
@@ -95,7 +101,7 @@ def _rules(user: str, grant: Grant) -> list[dict[str, Any]]:
             for name, flow, messages, key_exprs in specs if key_exprs]
 
 
-def access_control(principals: Sequence[Principal]) -> dict[str, Any]:
+def access_control(principals: Sequence[Principal], ns: str) -> dict[str, Any]:
     """The ``access_control`` section: deny by default, one subject and policy per user.
 
     A subject requires both the user name (password authentication) and the certificate
@@ -108,7 +114,7 @@ def access_control(principals: Sequence[Principal]) -> dict[str, Any]:
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     for p in principals:
-        own = _rules(p.user, p.grant)
+        own = _rules(p.user, p.grant, ns)
         rules.extend(own)
         subjects.append({"id": p.user, "usernames": [p.user], "cert_common_names": [p.user]})
         policies.append({"id": p.user, "rules": [r["id"] for r in own], "subjects": [p.user]})
