@@ -37,9 +37,10 @@ def lift_static(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
 
     ``basis @ lift_static(P, r)`` is h for every (direction, point) pair.
     """
-    b = np.einsum("ij,ij->i", points, points) - radii * radii
+    x, y = points[:, 0], points[:, 1]
+    b = x * x + y * y - radii * radii
     inv = 2.0 / b
-    return np.stack([points[:, 0] * inv, points[:, 1] * inv, radii * inv])
+    return np.stack([x * inv, y * inv, radii * inv])
 
 
 def swept_h(
@@ -60,22 +61,34 @@ def swept_h(
     one that stays finite as ``c -> 0`` accurate. Roots are clamped to [0, T], so
     every value returned is h at a real point of the segment.
     """
-    a = p[:, 0] * cos_t + p[:, 1] * sin_t + r
-    c = v[:, 0] * cos_t + v[:, 1] * sin_t
-    w = np.einsum("ij,ij->i", v, v)
-    pv = np.einsum("ij,ij->i", p, v)
-    b = np.einsum("ij,ij->i", p, p) - r * r
+    return _swept_pairs(cos_t, sin_t, _segment_table(p, v, r), r, horizon)
+
+
+def _segment_table(p: np.ndarray, v: np.ndarray, r: float) -> np.ndarray:
+    """(S, 7) per-segment constants: px, py, vx, vy, |v|^2, P.v, |P|^2 - r^2."""
+    px, py, vx, vy = p[:, 0], p[:, 1], v[:, 0], v[:, 1]
+    return np.stack([px, py, vx, vy, vx * vx + vy * vy, px * vx + py * vy,
+                     px * px + py * py - r * r], axis=1)
+
+
+def _swept_pairs(
+    cos_t: np.ndarray, sin_t: np.ndarray, tab: np.ndarray, r: float, horizon: float
+) -> np.ndarray:
+    px, py, vx, vy, w, pv, b = tab.T
+    a = px * cos_t + py * sin_t + r
+    c = vx * cos_t + vy * sin_t
     disc = a * a - 2.0 * c * a * (pv / w) + c * c * (b / w)
     s = np.sqrt(np.maximum(disc, 0.0))
     q = -(a + np.copysign(s, a))
-    tau1 = np.divide(q, c, out=np.zeros_like(q), where=c != 0.0)
-    tau2 = np.divide(2.0 * pv * a - c * b, w * q, out=np.zeros_like(q), where=q != 0.0)
-    best = np.full_like(a, -np.inf)
-    for tau in (tau1, tau2):
-        t = np.clip(tau, 0.0, horizon)
-        h = 2.0 * (a + c * t) / (b + t * (2.0 * pv + t * w))
-        np.maximum(best, h, out=best)
-    return best
+    # dividing by inf instead of 0 gives tau = 0, a harmless candidate (np.divide with
+    # where= and np.clip cost several microseconds each per call)
+    tau1 = q / np.where(c != 0.0, c, np.inf)
+    tau2 = (2.0 * pv * a - c * b) / np.where(q != 0.0, w * q, np.inf)
+    t1 = np.minimum(np.maximum(tau1, 0.0), horizon)
+    t2 = np.minimum(np.maximum(tau2, 0.0), horizon)
+    h1 = (a + c * t1) / (b + t1 * (2.0 * pv + t1 * w))
+    h2 = (a + c * t2) / (b + t2 * (2.0 * pv + t2 * w))
+    return 2.0 * np.maximum(h1, h2)
 
 
 def _h_matrix(basis: np.ndarray, lifted: np.ndarray) -> np.ndarray:
@@ -138,16 +151,16 @@ def compute_D(
     zeros = np.zeros(n)
     sp, sr, mp, mv = _split(points, r, horizon, mode, v_max_obstacle)
 
-    if np.any(np.einsum("ij,ij->i", sp, sp) <= sr * sr):
+    if (sp[:, 0] * sp[:, 0] + sp[:, 1] * sp[:, 1] <= sr * sr).any():
         return zeros
     if mp.shape[0]:
-        w = np.einsum("ij,ij->i", mv, mv)
-        t_close = np.clip(-np.einsum("ij,ij->i", mp, mv) / w, 0.0, horizon)
-        closest = mp + t_close[:, None] * mv
-        if np.any(np.einsum("ij,ij->i", closest, closest) <= r * r):
+        mx, my, vx, vy = mp[:, 0], mp[:, 1], mv[:, 0], mv[:, 1]
+        w = vx * vx + vy * vy
+        t_close = np.minimum(np.maximum(-(mx * vx + my * vy) / w, 0.0), horizon)
+        cx, cy = mx + t_close * vx, my + t_close * vy
+        if (cx * cx + cy * cy <= r * r).any():
             return zeros
-        ends = mp + horizon * mv
-        sp = np.concatenate([sp, mp, ends])
+        sp = np.concatenate([sp, mp, mp + horizon * mv])
         sr = np.concatenate([sr, np.full(2 * mp.shape[0], r)])
 
     floor = 1.0 / range_max  # h at or below this cannot bring D under range_max
@@ -160,13 +173,16 @@ def compute_D(
         # rule at the midpoint with r + |v|T/2 bounds h on the whole segment
         mid = mp + 0.5 * horizon * mv
         rb = r + 0.5 * horizon * np.sqrt(w)
-        ok = np.einsum("ij,ij->i", mid, mid) > rb * rb
-        bound = np.full((n, mp.shape[0]), np.inf)
-        if np.any(ok):
+        ok = mid[:, 0] * mid[:, 0] + mid[:, 1] * mid[:, 1] > rb * rb
+        if ok.all():
+            bound = _h_matrix(basis, lift_static(mid, rb))
+        else:
+            bound = np.full((n, mp.shape[0]), np.inf)
             bound[:, ok] = _h_matrix(basis, lift_static(mid[ok], rb[ok]))
         ni, mi = np.nonzero(bound > h_max[:, None])
         if ni.size:
-            h = swept_h(basis[ni, 0], basis[ni, 1], mp[mi], mv[mi], r, horizon)
+            tab = _segment_table(mp, mv, r)[mi]
+            h = _swept_pairs(basis[ni, 0], basis[ni, 1], tab, r, horizon)
             np.maximum.at(h_max, ni, h)
 
     return np.minimum(1.0 / h_max, range_max)

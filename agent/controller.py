@@ -140,10 +140,27 @@ def make_controller(
     The returned function maps pose (3,) world, waypoint (2,) world and the
     reverse latch to ``(v m/s, omega rad/s)``.
     """
-    fleet = make_fleet_controller(k1, k2, forward_only=forward_only, v_max=v_max, w_max=w_max)
+    _check_gains(k1, k2, forward_only, v_max, w_max)
 
+    # scalar twin of make_fleet_controller's law: numpy's per-call overhead dominates
+    # at one robot, and this runs at the mocap rate
     def control(pose: np.ndarray, waypoint: np.ndarray, reverse: bool) -> tuple[float, float]:
-        v, w = fleet(pose, waypoint, np.array([reverse]))
-        return float(v[0]), float(w[0])
+        dx = float(pose[0]) - float(waypoint[0])
+        dy = float(pose[1]) - float(waypoint[1])
+        r = math.hypot(dx, dy)
+        psi = float(wrap_angle(float(pose[2]) - math.atan2(dy, dx)))
+        sgn_psi = 1.0 if psi >= 0.0 else -1.0
+        cos_psi = math.cos(psi)
+        if forward_only:
+            sigma = psi - sgn_psi * math.pi
+            drive = 1.0 if cos_psi < 0.0 else 0.0
+        else:
+            sigma = psi if reverse else psi - sgn_psi * math.pi
+            drive = -1.0 if cos_psi > 0.0 else (1.0 if cos_psi < 0.0 else 0.0)
+        tanh_over_r = math.tanh(r) / r if r > 1e-8 else 1.0
+        v = k1 * math.tanh(r) * drive
+        sgn_sigma = 1.0 if sigma > 0.0 else (-1.0 if sigma < 0.0 else 0.0)
+        omega = -k2 * math.sqrt(abs(sigma)) * sgn_sigma + k1 * tanh_over_r * drive * math.sin(psi)
+        return v, omega
 
     return control

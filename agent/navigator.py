@@ -28,7 +28,7 @@ def validate_pose(pose: np.ndarray) -> np.ndarray:
         p = np.asarray(pose, dtype=float)
     except (TypeError, ValueError) as err:
         raise InvalidPoseError(f"pose is not numeric: {err}") from None
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not all(math.isfinite(x) for x in p.tolist()):
         raise InvalidPoseError(f"pose must be a finite [x, y, yaw], got {p.tolist()}")
     return p
 

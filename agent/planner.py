@@ -58,7 +58,7 @@ def validate_goal(goal: np.ndarray) -> np.ndarray:
         raise InvalidGoalError(f"goal is not numeric: {err}") from None
     if g.shape != (2,):
         raise InvalidGoalError(f"goal must have shape (2,), got {g.shape}")
-    if not np.all(np.isfinite(g)):
+    if not (math.isfinite(g[0]) and math.isfinite(g[1])):
         raise InvalidGoalError(f"goal must be finite, got {g.tolist()}")
     return g
 
@@ -99,10 +99,10 @@ class Planner:
         # is only known to be "at range_min or closer", so once inside it the robot
         # would creep on an optimistic range. The margin-free retry still uses r_body.
         D = d_for(max(p.r_inflated, p.range_min))
-        if not np.any(D > 0.0):
+        if not D.max() > 0.0:
             D = d_for(p.r_body)
             status = "margin_relaxed"
-        if not np.any(D > 0.0):
+        if not D.max() > 0.0:
             self._stall_since = None
             return PlanResult(directions, D, np.zeros(2), 0.0, "holding", False)
 

@@ -110,7 +110,8 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         )
     valid = ~invalid
     no_return = valid & (ranges > params.range_max)  # includes +inf
-    rho = np.clip(np.where(valid, ranges, params.range_max), params.range_min, params.range_max)
+    rho = np.minimum(np.maximum(np.where(valid, ranges, params.range_max), params.range_min),
+                     params.range_max)
     # sensing-limit points are where sensing ended, not bodies: static
     moving = moving & ~no_return
     unconfirmed = unconfirmed & ~no_return

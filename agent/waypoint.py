@@ -25,7 +25,7 @@ def closest_on_rays(
     """
     cos_t, sin_t = np.cos(directions), np.sin(directions)
     proj = goal[0] * cos_t + goal[1] * sin_t
-    s = np.clip(proj, 0.0, D)
+    s = np.minimum(np.maximum(proj, 0.0), D)
     # |T - s u|^2 = |T|^2 - 2 s T.u + s^2, clamped at 0 against rounding
     dist2 = np.maximum(float(goal @ goal) - s * (2.0 * proj - s), 0.0)
     if allowed is not None:

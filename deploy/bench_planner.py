@@ -122,11 +122,11 @@ def _plan_case(beams: int, fraction: float, mode: VelocityMode, plans: int,
     scene = make_scene(beams, fraction, np.random.default_rng(beams + int(fraction * 100)))
     nav = Navigator(NavigatorParams(velocity_mode=mode))
     nav.set_goal(scene.goal)
-    stamp = [0.0]
 
     def once() -> None:
-        stamp[0] += 0.2
-        nav.on_scan(scene.scan, scene.pose, stamp[0])
+        # one stamp for every repeat: the same scene replayed is no-progress, and the
+        # stall fallback would otherwise take over after stall_time_s
+        nav.on_scan(scene.scan, scene.pose, 0.0)
         nav.on_pose(scene.pose)
 
     return time_calls(once, plans, warmup)
