@@ -80,10 +80,12 @@ def _swept_pairs(
     disc = a * a - 2.0 * c * a * (pv / w) + c * c * (b / w)
     s = np.sqrt(np.maximum(disc, 0.0))
     q = -(a + np.copysign(s, a))
-    # dividing by inf instead of 0 gives tau = 0, a harmless candidate (np.divide with
-    # where= and np.clip cost several microseconds each per call)
-    tau1 = q / np.where(c != 0.0, c, np.inf)
-    tau2 = (2.0 * pv * a - c * b) / np.where(q != 0.0, w * q, np.inf)
+    # dividing by inf gives tau = 0, a harmless candidate (cheaper than np.divide with where=)
+    # A divisor below 1e-150 means a root far outside [0, T] or a degenerate one; tau = 0
+    # stands in (the ends are covered by the static product) and nothing overflows.
+    tau1 = q / np.where(np.abs(c) > 1e-150, c, np.inf)
+    wq = w * q
+    tau2 = (2.0 * pv * a - c * b) / np.where(np.abs(wq) > 1e-150, wq, np.inf)
     t1 = np.minimum(np.maximum(tau1, 0.0), horizon)
     t2 = np.minimum(np.maximum(tau2, 0.0), horizon)
     h1 = (a + c * t1) / (b + t1 * (2.0 * pv + t1 * w))
