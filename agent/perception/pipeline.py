@@ -1,0 +1,216 @@
+"""Per-scan perception: moving neighbours from the robot's own scans and pose.
+
+One :meth:`Perception.update` per scan: segment the scan, set walls (long straight
+runs) aside as static, fit a disc to every remaining cluster, move the disc centres
+into the world frame with the pose at the scan stamp (this compensates the robot's
+own motion), track them, and give every beam the velocity over ground of the track
+it lies on, rotated into the scan frame. Pure and deterministic: state lives only
+in the tracker, time comes only from the stamps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.perception.errors import InvalidPerceptionInputError
+from agent.perception.fit import fit_discs
+from agent.perception.params import PerceptionParams
+from agent.perception.segment import (
+    body_candidates,
+    cluster_labels,
+    cluster_members,
+    is_full_turn,
+    structure_mask,
+)
+from agent.perception.tracker import Tracker
+
+__all__ = ["BeamMotion", "Perception", "TrackSnapshot"]
+
+#: prior weight that pins a refit radius to the track's radius
+_PINNED = 1e4
+#: a clear view needs this many beams before its fitted radius is trusted
+_RADIUS_MIN_BEAMS = 4
+
+
+@dataclass(frozen=True)
+class BeamMotion:
+    """Motion per beam of one scan (B beams).
+
+    velocities (B, 2) m/s over ground in the scan frame (0 for static / no track);
+    speed_std (B,) m/s 1-sigma speed uncertainty (0 for static); track_id (B,) int,
+    -1 for none (static structure, no return, invalid); moving (B,) bool: on a
+    confirmed moving track; unconfirmed (B,) bool: on a tentative or untrusted track,
+    or on an ambiguous cluster next to a track (conservative rule).
+    """
+
+    velocities: np.ndarray
+    speed_std: np.ndarray
+    track_id: np.ndarray
+    moving: np.ndarray
+    unconfirmed: np.ndarray
+
+    @classmethod
+    def static(cls, n: int) -> BeamMotion:
+        return cls(np.zeros((n, 2)), np.zeros(n), np.full(n, -1, dtype=np.int64),
+                   np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))
+
+
+@dataclass(frozen=True)
+class TrackSnapshot:
+    """Live tracks: ids (T,), positions (T, 2) m and velocities (T, 2) m/s world frame,
+    radii (T,) m, confirmed (T,) bool, hits (T,)."""
+
+    ids: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+    confirmed: np.ndarray
+    hits: np.ndarray
+
+
+def _validate(ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: float,
+              range_min: float, range_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    try:
+        r = np.asarray(ranges, dtype=np.float64)
+        a = np.asarray(angles, dtype=np.float64)
+        p = np.asarray(pose, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise InvalidPerceptionInputError(f"inputs are not numeric: {err}") from None
+    if r.ndim != 1 or a.shape != r.shape:
+        raise InvalidPerceptionInputError(
+            f"ranges {r.shape} and angles {a.shape} must be 1-D of one length")
+    if not np.all(np.isfinite(a)):
+        raise InvalidPerceptionInputError("angles must be finite")
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise InvalidPerceptionInputError(f"pose must be a finite [x, y, yaw], got {p.tolist()}")
+    if not math.isfinite(stamp):
+        raise InvalidPerceptionInputError(f"stamp must be finite, got {stamp}")
+    if not (math.isfinite(range_min) and math.isfinite(range_max) and
+            0.0 <= range_min < range_max):
+        raise InvalidPerceptionInputError(
+            f"need 0 <= range_min < range_max, got {range_min}, {range_max}")
+    return r, a, p
+
+
+class Perception:
+    """Tracks the bodies around one robot from its scans; see the module docstring."""
+
+    def __init__(self, params: PerceptionParams) -> None:
+        self._p = params
+        self._tracker = Tracker(params)
+
+    def reset(self) -> None:
+        """Forget every track (e.g. after a pose jump or a restarted replay)."""
+        self._tracker.reset()
+
+    @property
+    def tracks(self) -> TrackSnapshot:
+        t = self._tracker.tracks
+        return TrackSnapshot(t.ids.copy(), t.x[:, :2].copy(), t.x[:, 2:].copy(),
+                             t.radius.copy(), t.confirmed.copy(), t.hits.copy())
+
+    def update(self, ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: float,
+               range_min: float, range_max: float) -> BeamMotion:
+        """Motion of every beam of this scan; see :class:`BeamMotion`.
+
+        ranges (B,) m REP-117; angles (B,) rad scan frame; pose (3,) world [x, y, yaw]
+        of the robot at the scan stamp; stamp (s). A stamp earlier than the previous
+        one, or more than ``max_dt_s`` after it, restarts tracking (every body is
+        tentative again, hence conservative). Raises InvalidPerceptionInputError.
+        """
+        r, a, pose = _validate(ranges, angles, pose, stamp, range_min, range_max)
+        n = r.shape[0]
+        out = BeamMotion.static(n)
+        if not self._p.enabled or n == 0:
+            return out
+        p = self._p
+        labels, good = cluster_labels(r, a, range_min, range_max, p)
+        members = cluster_members(labels)
+        rg = np.where(good, r, 0.0)
+        pts = np.stack([rg * np.cos(a), rg * np.sin(a)], axis=1)
+        structure = structure_mask(pts, good, members, p)
+        cands = body_candidates(r, labels, members, structure, is_full_turn(a), range_max, p)
+        self._tracker.predict(stamp)
+        if not cands.beams:
+            self._tracker.step(stamp, np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool),
+                               np.zeros(0), np.zeros(0, bool))
+            return out
+
+        beams = np.concatenate(cands.beams)
+        n_c = len(cands.beams)
+        counts = np.array([b.shape[0] for b in cands.beams])
+        groups = np.repeat(np.arange(n_c), counts)
+        cpts = pts[beams]
+        clear = ~cands.occluded.any(axis=1) & (counts >= _RADIUS_MIN_BEAMS)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        rot = np.array([[c, -s], [s, c]])
+        r_ref, weight = self._radius_priors(cpts, groups, counts, clear, rot, pose)
+        fit = fit_discs(cpts, groups, n_c, r_ref, weight, p.body_radius_min,
+                        p.body_radius_max, p.fit_iterations)
+        usable = fit.rms <= p.max_fit_rms_m
+        centres, radii = fit.centres, fit.radii
+        z = centres @ rot.T + pose[:2]
+        var = np.where(clear, p.centre_std_m, p.occluded_centre_std_m) ** 2
+        row_of = self._tracker.step(stamp, z, var, usable, radii, clear)
+        return self._beam_motion(out, cands.beams, row_of, usable, z, rot)
+
+    def _radius_priors(self, cpts: np.ndarray, groups: np.ndarray, counts: np.ndarray,
+                       clear: np.ndarray, rot: np.ndarray,
+                       pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Prior radius (C,) m and weight (C,) of every candidate.
+
+        A partial view (occluded edge, or too few beams to show its curvature) next to a
+        track of known radius is pinned to that radius, so its fitted centre is the body
+        centre, not the centre of the visible part.
+        """
+        p = self._p
+        n_c = counts.shape[0]
+        r_ref = np.full(n_c, p.body_radius_prior)
+        weight = np.full(n_c, p.radius_prior_weight)
+        t = self._tracker.tracks
+        partial = np.flatnonzero(~clear)
+        if partial.size == 0 or not t.radius_known.any():
+            return r_ref, weight
+        known = np.flatnonzero(t.radius_known)
+        mean = np.stack([np.bincount(groups, cpts[:, 0]), np.bincount(groups, cpts[:, 1])],
+                        axis=1) / counts[:, None]
+        world = mean[partial] @ rot.T + pose[:2]
+        gap = np.hypot(world[:, None, 0] - t.x[None, known, 0],
+                       world[:, None, 1] - t.x[None, known, 1]) - t.radius[None, known]
+        near = np.argmin(gap, axis=1)
+        hit = gap[np.arange(partial.size), near] <= p.gate_max_m
+        r_ref[partial[hit]] = t.radius[known[near[hit]]]
+        weight[partial[hit]] = _PINNED
+        return r_ref, weight
+
+    def _beam_motion(self, out: BeamMotion, runs: list[np.ndarray], row_of: np.ndarray,
+                     usable: np.ndarray, z: np.ndarray, rot: np.ndarray) -> BeamMotion:
+        p = self._p
+        t = self._tracker.tracks
+        vel_scan = t.x[:, 2:] @ rot  # world -> scan frame: R^T v, row-wise
+        speed = np.hypot(t.x[:, 2], t.x[:, 3])
+        safe = np.where(speed > 0.0, speed, 1.0)
+        u = t.x[:, 2:] / safe[:, None]
+        pvv = t.p[:, 2:, 2:]
+        speed_var = np.einsum("ti,tij,tj->t", u, pvv, u)
+        speed_std = np.sqrt(np.maximum(speed_var, 0.0))
+        for k, run in enumerate(runs):
+            row = int(row_of[k])
+            if row < 0:
+                if not usable[k] and len(t):
+                    # ambiguous shape (e.g. two bodies merged) next to a track: conservative
+                    gap = np.hypot(t.x[:, 0] - z[k, 0], t.x[:, 1] - z[k, 1])
+                    if float(gap.min()) <= p.gate_max_m + p.body_radius_max:
+                        out.unconfirmed[run] = True
+                continue
+            out.track_id[run] = t.ids[row]
+            if not t.confirmed[row] or speed[row] > p.max_speed_mps:
+                out.unconfirmed[run] = True
+            elif speed[row] >= p.static_speed_mps:
+                out.moving[run] = True
+                out.velocities[run] = vel_scan[row]
+                out.speed_std[run] = speed_std[row]
+        return out

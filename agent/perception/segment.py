@@ -1,0 +1,210 @@
+"""Scan segmentation: range-jump clusters, straight static structure, body candidates.
+
+Pure functions of one scan. Beams are visited in scan order; a full-turn scan is
+circular (its last beam neighbours its first), so a body straddling the seam is one
+cluster. Only returns within ``[range_min, range_max]`` join clusters: no-return
+(``+inf`` or beyond range_max), too-close (``-inf`` or below range_min) and NaN beams
+never do, and they always break a cluster.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.perception.params import PerceptionParams
+
+__all__ = ["Candidates", "body_candidates", "break_threshold", "cluster_labels", "cluster_members",
+           "is_full_turn", "structure_mask"]
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def is_full_turn(angles: np.ndarray) -> bool:
+    """True when the beams cover the whole circle: the gap from the last beam back to the
+    first is no wider than 1.5 times the median beam spacing."""
+    n = angles.shape[0]
+    if n < 3:
+        return False
+    steps = np.abs(_wrap(np.diff(angles)))
+    closing = abs(float(_wrap(np.array([angles[0] - angles[-1]]))[0]))
+    return closing <= 1.5 * float(np.median(steps)) and float(steps.sum() + closing) > 6.0
+
+
+def break_threshold(rho: np.ndarray, dphi: np.ndarray, params: PerceptionParams) -> np.ndarray:
+    """Largest range difference (m) that still connects two beams dphi (rad) apart at rho (m).
+
+    ``rho sin(dphi) / sin(lambda - dphi) + 3 sigma``, at least ``break_min_m``; beams as
+    far apart as lambda or more connect only within the floor.
+    """
+    lam = params.break_lambda
+    room = lam - dphi
+    safe = np.where(room > 1e-9, room, 1.0)
+    adaptive = np.where(room > 1e-9, rho * np.sin(dphi) / np.sin(safe), 0.0)
+    return np.maximum(adaptive + 3.0 * params.range_noise_std, params.break_min_m)
+
+
+def cluster_labels(ranges: np.ndarray, angles: np.ndarray, range_min: float,
+                   range_max: float, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
+    """Cluster id per beam (B,) int (-1: not clustered) and the good-return mask (B,) bool.
+
+    ranges (B,) m REP-117, angles (B,) rad. Cluster ids are 0..C-1 in order of their
+    first beam; a cluster across the seam of a full turn keeps the id of its tail.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    n = r.shape[0]
+    with np.errstate(invalid="ignore"):
+        good = np.isfinite(r) & (r >= range_min) & (r <= range_max)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), good
+    rg = np.where(good, r, 0.0)
+    nxt = np.concatenate([rg[1:], rg[:1]])
+    dphi = np.abs(_wrap(np.concatenate([angles[1:], angles[:1]]) - angles))
+    thr = break_threshold(np.minimum(rg, nxt), dphi, params)
+    link = good & np.concatenate([good[1:], good[:1]]) & (np.abs(nxt - rg) <= thr)
+    if not is_full_turn(angles):
+        link[-1] = False
+    if n == 1:
+        link[:] = False
+    start = good & ~np.concatenate([link[-1:], link[:-1]])
+    if not start.any():
+        return np.where(good, 0, -1).astype(np.int64), good
+    ids = np.cumsum(start) - 1
+    first = int(np.argmax(start))
+    ids[:first] = ids[-1]  # beams before the first start are the seam-crossing tail
+    return np.where(good, ids, -1).astype(np.int64), good
+
+
+def cluster_members(labels: np.ndarray) -> list[np.ndarray]:
+    """Beam indices of every cluster, in scan order along the cluster (seam handled)."""
+    n = labels.shape[0]
+    count = int(labels.max()) + 1 if n and labels.max() >= 0 else 0
+    sizes = np.bincount(labels[labels >= 0], minlength=count)
+    prev = np.concatenate([labels[-1:], labels[:-1]])
+    starts = np.flatnonzero((labels >= 0) & (prev != labels))
+    out: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * count
+    if starts.size == 0 and count == 1:  # a ring with no break at all
+        return [np.arange(n)]
+    for s in starts.tolist():
+        c = int(labels[s])
+        out[c] = (s + np.arange(sizes[c])) % n
+    return out
+
+
+def _iepf_leaves(pts: np.ndarray, tol: float, n_min: int, l_min2: float) -> list[tuple[int, int]]:
+    """Iterative end-point fit: (first, last) index pairs of runs straight within tol that
+    could be walls (at least n_min points, chord^2 at least l_min2); shorter runs are not
+    split further, since no part of them can be a wall."""
+    leaves: list[tuple[int, int]] = []
+    stack = [(0, pts.shape[0] - 1)]
+    xs, ys = pts[:, 0], pts[:, 1]
+    while stack:
+        a, b = stack.pop()
+        if b - a + 1 < n_min:
+            continue
+        ax, ay = float(xs[a]), float(ys[a])
+        dx, dy = float(xs[b]) - ax, float(ys[b]) - ay
+        length = math.hypot(dx, dy)
+        if length == 0.0:  # a closed loop: split in the middle
+            if b - a >= 2:
+                stack.extend(((a + (b - a) // 2, b), (a, a + (b - a) // 2)))
+            continue
+        # distance to the chord times its length; the split point is where it peaks
+        cross = np.abs((xs[a:b + 1] - ax) * dy - (ys[a:b + 1] - ay) * dx)
+        m = int(np.argmax(cross))
+        if float(cross[m]) > tol * length:
+            stack.append((a + m, b))
+            stack.append((a, a + m))
+        elif length * length >= l_min2:
+            leaves.append((a, b))
+    return leaves
+
+
+def structure_mask(points: np.ndarray, good: np.ndarray, members: list[np.ndarray],
+                   params: PerceptionParams) -> np.ndarray:
+    """(B,) bool: beams on walls (static structure).
+
+    points (B, 2) m in the sensor frame; good (B,) clustered returns; members from
+    :func:`cluster_members`. A wall is a straight run (within line_tol_m) of at least
+    line_min_beams beams and line_min_length_m. Other good beams on the line of a wall
+    (within line_tol_m) join it when they continue it (within line_min_length_m of its
+    ends: corners, wall ends cut by a break) or when the beam grazes the line at less
+    than 1.5 break_lambda (the far part of a wall seen edge-on breaks into pieces).
+    """
+    mask = np.zeros(points.shape[0], dtype=bool)
+    n_min, l_min2, tol = params.line_min_beams, params.line_min_length_m ** 2, params.line_tol_m
+    lines = []
+    for idx in members:
+        if idx.shape[0] < n_min:
+            continue
+        pts = points[idx]
+        for a, b in _iepf_leaves(pts, tol, n_min, l_min2):
+            mask[idx[a:b + 1]] = True
+            lines.append((pts[a], pts[b]))
+    rest = np.flatnonzero(good & ~mask)
+    if not lines or rest.size == 0:
+        return mask
+    ends = np.array(lines)  # (L, 2, 2)
+    p0 = ends[:, 0]
+    seg = ends[:, 1] - p0
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    d = seg / length[:, None]
+    q = points[rest]
+    rel = q[:, None, :] - p0[None, :, :]  # (K, L, 2)
+    off = np.abs(rel[..., 0] * d[None, :, 1] - rel[..., 1] * d[None, :, 0])
+    along = rel[..., 0] * d[None, :, 0] + rel[..., 1] * d[None, :, 1]
+    ext = params.line_min_length_m
+    near_end = (along >= -ext) & (along <= length[None, :] + ext)
+    rho = np.hypot(q[:, 0], q[:, 1])
+    sin_graze = np.abs(q[:, 0, None] * d[None, :, 1] - q[:, 1, None] * d[None, :, 0])
+    grazing = sin_graze < math.sin(min(1.5 * params.break_lambda, 0.5 * math.pi)) * rho[:, None]
+    on = (off <= tol) & (near_end | grazing)
+    mask[rest[on.any(axis=1)]] = True
+    return mask
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Body candidates: runs of clustered, non-structure beams.
+
+    beams: list of (k,) beam indices in scan order; occluded (C, 2) bool: whether the
+    first / last edge may be hidden (the neighbouring beam is closer, invalid,
+    too-close or outside a partial field of view), so the visible arc may be partial.
+    """
+
+    beams: list[np.ndarray]
+    occluded: np.ndarray
+
+
+def body_candidates(ranges: np.ndarray, labels: np.ndarray, members: list[np.ndarray],
+                    structure: np.ndarray, full_turn: bool, range_max: float,
+                    params: PerceptionParams) -> Candidates:
+    """Split every cluster into runs of non-structure beams and flag their edges."""
+    n = ranges.shape[0]
+    r = np.asarray(ranges, dtype=np.float64)
+    runs: list[np.ndarray] = []
+    for idx in members:
+        free = ~structure[idx]
+        if not free.any():
+            continue
+        if free.all():
+            runs.append(idx)
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], free.astype(np.int8), [0]])))
+        runs.extend(idx[a:b] for a, b in zip(edges[0::2], edges[1::2], strict=True))
+    occluded = np.ones((len(runs), 2), dtype=bool)
+    gap = params.break_min_m
+    for k, run in enumerate(runs):
+        for side, (edge, nb) in enumerate(((run[0], run[0] - 1), (run[-1], run[-1] + 1))):
+            if not full_turn and (nb < 0 or nb >= n):
+                continue  # edge of a partial field of view: unknown beyond
+            nb %= n
+            rn = r[nb]
+            # clear silhouette: nothing in front of the edge (no return, or farther)
+            if rn == np.inf or (np.isfinite(rn) and (rn > range_max or rn > r[edge] + gap)):
+                occluded[k, side] = False
+    return Candidates(beams=runs, occluded=occluded)
