@@ -269,3 +269,16 @@ def test_a_password_with_the_certificate_of_another_user_matches_no_subject(lab:
         sub.undeclare()
         sub2.undeclare()
     assert seen.keys == []
+
+
+def test_netns_check_runs_a_scenario_across_network_namespaces(tmp_path: Path):
+    result = subprocess.run(["bash", str(REPO / "deploy/netns_check.sh"), str(tmp_path)],
+                            cwd=REPO, capture_output=True, text=True, timeout=120,
+                            env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin",
+                                 "PYTHON": sys.executable})
+    if result.returncode == 77:
+        pytest.skip(result.stdout.strip())  # the script says why (no ip netns here)
+    assert result.returncode == 0, result.stdout + result.stderr + "".join(
+        p.read_text() for p in tmp_path.glob("*.log"))
+    assert "PASS" in result.stdout
+    assert read_json(tmp_path / "run" / "world_metrics.json")["success"] is True
