@@ -67,7 +67,7 @@ class PerceptionParams(BaseModel):
     body_radius_max: float = Field(0.35, gt=0.0, allow_inf_nan=False)
     radius_prior_weight: float = Field(0.01, ge=0.0, allow_inf_nan=False)
     max_fit_rms_m: float = Field(0.03, gt=0.0, allow_inf_nan=False)
-    fit_iterations: int = Field(4, ge=1, le=50)
+    fit_iterations: int = Field(2, ge=1, le=50)
     # filter
     accel_noise: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     centre_std_m: float = Field(0.03, gt=0.0, allow_inf_nan=False)

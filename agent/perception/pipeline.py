@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.perception.errors import InvalidPerceptionInputError
-from agent.perception.fit import fit_discs
+from agent.perception.fit import fit_discs, tangent_radius
 from agent.perception.params import PerceptionParams
 from agent.perception.segment import (
     body_candidates,
@@ -95,6 +95,22 @@ def _validate(ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: f
     return r, a, p
 
 
+def ranges_near(ranges: np.ndarray, runs: list[np.ndarray]) -> np.ndarray:
+    """Nearest range (C,) m of every run of beams."""
+    return np.array([float(ranges[b].min()) for b in runs])
+
+
+def half_widths(angles: np.ndarray, runs: list[np.ndarray]) -> np.ndarray:
+    """Half the angular width (C,) rad of every run, counting half a beam spacing beyond
+    each edge beam (the silhouette edge lies between the edge beam and the next)."""
+    out = np.empty(len(runs))
+    for k, b in enumerate(runs):
+        span = abs(math.remainder(float(angles[b[-1]] - angles[b[0]]), 2.0 * math.pi))
+        step = span / (b.shape[0] - 1) if b.shape[0] > 1 else 0.0
+        out[k] = 0.5 * (span + step)
+    return out
+
+
 class Perception:
     """Tracks the bodies around one robot from its scans; see the module docstring."""
 
@@ -131,8 +147,10 @@ class Perception:
         members = cluster_members(labels)
         rg = np.where(good, r, 0.0)
         pts = np.stack([rg * np.cos(a), rg * np.sin(a)], axis=1)
-        structure = structure_mask(pts, good, members, p)
-        cands = body_candidates(r, labels, members, structure, is_full_turn(a), range_max, p)
+        full = is_full_turn(a)
+        spacing = abs(math.remainder(float(a[1] - a[0]), 2.0 * math.pi)) if n > 1 else 0.0
+        structure = structure_mask(pts, good, labels, members, full, spacing, p)
+        cands = body_candidates(r, labels, members, structure, full, range_max, p)
         self._tracker.predict(stamp)
         if not cands.beams:
             self._tracker.step(stamp, np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool),
@@ -148,7 +166,9 @@ class Perception:
         c, s = math.cos(pose[2]), math.sin(pose[2])
         rot = np.array([[c, -s], [s, c]])
         r_ref, weight = self._radius_priors(cpts, groups, counts, clear, rot, pose)
-        fit = fit_discs(cpts, groups, n_c, r_ref, weight, p.body_radius_min,
+        r_init = np.where(clear, tangent_radius(ranges_near(r, cands.beams),
+                                                half_widths(a, cands.beams)), r_ref)
+        fit = fit_discs(cpts, groups, n_c, r_ref, weight, r_init, p.body_radius_min,
                         p.body_radius_max, p.fit_iterations)
         usable = fit.rms <= p.max_fit_rms_m
         centres, radii = fit.centres, fit.radii

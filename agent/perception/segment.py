@@ -17,22 +17,28 @@ import numpy as np
 from agent.perception.params import PerceptionParams
 
 __all__ = ["Candidates", "body_candidates", "break_threshold", "cluster_labels", "cluster_members",
-           "is_full_turn", "structure_mask"]
+           "is_full_turn", "locally_straight", "structure_mask"]
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
-def is_full_turn(angles: np.ndarray) -> bool:
-    """True when the beams cover the whole circle: the gap from the last beam back to the
-    first is no wider than 1.5 times the median beam spacing."""
-    n = angles.shape[0]
+def _full_turn(dphi: np.ndarray) -> bool:
+    """dphi (B,): |spacing| from each beam to the next, the last one closing the circle.
+    Full turn: the closing gap is at most 1.5 mean spacings and the spacings sum to 2 pi."""
+    n = dphi.shape[0]
     if n < 3:
         return False
-    steps = np.abs(_wrap(np.diff(angles)))
-    closing = abs(float(_wrap(np.array([angles[0] - angles[-1]]))[0]))
-    return closing <= 1.5 * float(np.median(steps)) and float(steps.sum() + closing) > 6.0
+    inner = float(dphi[:-1].sum())
+    return float(dphi[-1]) <= 1.5 * inner / (n - 1) and inner + float(dphi[-1]) > 6.0
+
+
+def is_full_turn(angles: np.ndarray) -> bool:
+    """True when the beams angles (B,) rad cover the whole circle, so the last beam
+    neighbours the first."""
+    a = np.asarray(angles, dtype=np.float64)
+    return _full_turn(np.abs(_wrap(np.concatenate([a[1:], a[:1]]) - a)))
 
 
 def break_threshold(rho: np.ndarray, dphi: np.ndarray, params: PerceptionParams) -> np.ndarray:
@@ -66,7 +72,7 @@ def cluster_labels(ranges: np.ndarray, angles: np.ndarray, range_min: float,
     dphi = np.abs(_wrap(np.concatenate([angles[1:], angles[:1]]) - angles))
     thr = break_threshold(np.minimum(rg, nxt), dphi, params)
     link = good & np.concatenate([good[1:], good[:1]]) & (np.abs(nxt - rg) <= thr)
-    if not is_full_turn(angles):
+    if not _full_turn(dphi):
         link[-1] = False
     if n == 1:
         link[:] = False
@@ -124,44 +130,86 @@ def _iepf_leaves(pts: np.ndarray, tol: float, n_min: int, l_min2: float) -> list
     return leaves
 
 
-def structure_mask(points: np.ndarray, good: np.ndarray, members: list[np.ndarray],
+def _shift(a: np.ndarray, k: int) -> np.ndarray:
+    """out[i] = a[(i + k) mod B] (cheaper than np.roll)."""
+    return np.concatenate([a[k:], a[:k]])
+
+
+def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
+                     full_turn: bool) -> np.ndarray:
+    """(B,) bool: beams covered by a window of 5 beams of one cluster whose three inner
+    points lie within tol of the chord between its outer two (a cheap filter: only
+    such runs can hold a wall, and IEPF then checks each run as a whole)."""
+    x, y = points[:, 0], points[:, 1]
+    ax, ay = _shift(x, -2), _shift(y, -2)
+    dx, dy = _shift(x, 2) - ax, _shift(y, 2) - ay
+    lim = tol * np.hypot(dx, dy)
+    ok = (labels >= 0) & (_shift(labels, -2) == labels) & (_shift(labels, 2) == labels)
+    for k in (-1, 0, 1):
+        px, py = (_shift(x, k), _shift(y, k)) if k else (x, y)
+        ok &= np.abs((px - ax) * dy - (py - ay) * dx) <= lim
+    if not full_turn:
+        ok[:2] = ok[-2:] = False
+    return ok | _shift(ok, 1) | _shift(ok, -1) | _shift(ok, 2) | _shift(ok, -2)
+
+
+def structure_mask(points: np.ndarray, good: np.ndarray, labels: np.ndarray,
+                   members: list[np.ndarray], full_turn: bool, beam_spacing: float,
                    params: PerceptionParams) -> np.ndarray:
     """(B,) bool: beams on walls (static structure).
 
-    points (B, 2) m in the sensor frame; good (B,) clustered returns; members from
-    :func:`cluster_members`. A wall is a straight run (within line_tol_m) of at least
-    line_min_beams beams and line_min_length_m. Other good beams on the line of a wall
-    (within line_tol_m) join it when they continue it (within line_min_length_m of its
-    ends: corners, wall ends cut by a break) or when the beam grazes the line at less
-    than 1.5 break_lambda (the far part of a wall seen edge-on breaks into pieces).
+    points (B, 2) m in the sensor frame; good (B,) clustered returns; labels and
+    members from :func:`cluster_labels` / :func:`cluster_members`. A wall is a straight
+    run (within line_tol_m, by iterative end-point fit) of at least line_min_beams
+    beams and line_min_length_m. Other good beams on the line of a wall (within
+    line_tol_m) join it when they continue it (within line_min_length_m plus four beam
+    steps along the wall of its ends: corners, wall ends cut by a break) or when the
+    beam grazes the line at less than 1.5 break_lambda (the far part of a wall seen
+    edge-on breaks into pieces). beam_spacing (rad) is the mean angle between beams.
     """
     mask = np.zeros(points.shape[0], dtype=bool)
     n_min, l_min2, tol = params.line_min_beams, params.line_min_length_m ** 2, params.line_tol_m
-    lines = []
+    straight = locally_straight(points, labels, tol, full_turn)
+    lines: list[int] = []
     for idx in members:
         if idx.shape[0] < n_min:
             continue
-        pts = points[idx]
-        for a, b in _iepf_leaves(pts, tol, n_min, l_min2):
-            mask[idx[a:b + 1]] = True
-            lines.append((pts[a], pts[b]))
+        # a cluster smaller than a wall could be holds no wall (most bodies stop here)
+        box = points[idx].max(axis=0) - points[idx].min(axis=0)
+        if float(box @ box) < l_min2:
+            continue
+        flags = straight[idx]
+        if not flags.any():
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(np.int8), [0]])))
+        for s0, s1 in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
+            if s1 - s0 < n_min:
+                continue
+            run = idx[s0:s1]
+            pts = points[run]
+            for a, b in _iepf_leaves(pts, tol, n_min, l_min2):
+                mask[run[a:b + 1]] = True
+                lines.append(run[a])
+                lines.append(run[b])
     rest = np.flatnonzero(good & ~mask)
     if not lines or rest.size == 0:
         return mask
-    ends = np.array(lines)  # (L, 2, 2)
-    p0 = ends[:, 0]
-    seg = ends[:, 1] - p0
+    ends = points[lines]  # (2L, 2): first and last beam of every wall
+    p0 = ends[0::2]
+    seg = ends[1::2] - p0
     length = np.hypot(seg[:, 0], seg[:, 1])
     d = seg / length[:, None]
     q = points[rest]
     rel = q[:, None, :] - p0[None, :, :]  # (K, L, 2)
     off = np.abs(rel[..., 0] * d[None, :, 1] - rel[..., 1] * d[None, :, 0])
     along = rel[..., 0] * d[None, :, 0] + rel[..., 1] * d[None, :, 1]
-    ext = params.line_min_length_m
+    rho = np.hypot(q[:, 0], q[:, 1])[:, None]
+    cross = np.abs(q[:, 0, None] * d[None, :, 1] - q[:, 1, None] * d[None, :, 0])  # rho |sin|
+    grazing = cross < math.sin(min(1.5 * params.break_lambda, 0.5 * math.pi)) * rho
+    # one beam step along the wall at this point: rho dphi / |sin(incidence)|
+    step = rho * rho * beam_spacing / np.maximum(cross, 1e-9)
+    ext = params.line_min_length_m + 4.0 * step
     near_end = (along >= -ext) & (along <= length[None, :] + ext)
-    rho = np.hypot(q[:, 0], q[:, 1])
-    sin_graze = np.abs(q[:, 0, None] * d[None, :, 1] - q[:, 1, None] * d[None, :, 0])
-    grazing = sin_graze < math.sin(min(1.5 * params.break_lambda, 0.5 * math.pi)) * rho[:, None]
     on = (off <= tol) & (near_end | grazing)
     mask[rest[on.any(axis=1)]] = True
     return mask
