@@ -52,7 +52,8 @@ def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorP
         bus.subscribe(inbox, keys.estop(), EStop, "estop_all", latched=True)
         cmd_pub = bus.publisher(keys.robot_cmd_vel(robot_id), Twist2D, express=True)
         plan_pub = bus.publisher(keys.robot_plan(robot_id), PlanInfo)
-        status_pub = bus.publisher(keys.robot_status(robot_id), AgentStatus)
+        status_pub = bus.publisher(keys.robot_status(robot_id), AgentStatus,
+                                   drop_when_congested=True)
         bus.liveliness_token(keys.alive("agent", robot_id))
         _log.info("agent %s up (zid %s)", robot_id, bus.session.zid())
         _loop(bus, inbox, runtime, stop, cmd_pub, plan_pub, status_pub)

@@ -121,15 +121,16 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
         bus.subscribe(inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=4096)
         goal_pubs = {r.id: bus.latched_publisher(keys.robot_goal(r.id), Goal)
                      for r in scenario.robots}
+        goals = {r.id: _goal_text(r) for r in scenario.robots}
         for robot in scenario.robots:
             tolerance = robot.resolved(scenario.robot_defaults).goal_tolerance
-            goal_pubs[robot.id].put(Goal(stamp=0.0, x=robot.goal[0], y=robot.goal[1],
-                                         tolerance=tolerance))
+            gx, gy = (float(v) for v in goals[robot.id])
+            goal_pubs[robot.id].put(Goal(stamp=0.0, x=gx, y=gy, tolerance=tolerance))
         try:
             group.start("mocap_bridge", insetnav_argv("mocap", "--source", "sim", *connect))
             for robot in scenario.robots:
                 group.start(f"agent_{robot.id}", insetnav_argv(
-                    "agent", "--id", robot.id, "--goal", str(robot.goal[0]), str(robot.goal[1]),
+                    "agent", "--id", robot.id, "--goal", *goals[robot.id],
                     "--params", str(plan.out_dir / "params" / f"{robot.id}.toml"), *connect))
             group.start("sim_world", insetnav_argv(
                 "sim", str(scenario_file), "--out", str(plan.out_dir),
@@ -142,6 +143,12 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
             group.shutdown()
             bus.close()
     return _write_metrics(plan, view, compute_ms, outcome)
+
+
+def _goal_text(robot: RobotConfig) -> tuple[str, str]:
+    """The goal as fixed-point text: what the agent gets on its command line and, parsed
+    back, in the latched Goal, so both are the same float (lockstep stays deterministic)."""
+    return (format(robot.goal[0], ".9f"), format(robot.goal[1], ".9f"))
 
 
 def _drain(inbox: Inbox, view: RunView, compute_ms: list[float], settle_s: float) -> None:

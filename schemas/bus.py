@@ -195,7 +195,11 @@ class Bus:
 
     # -- publishing -------------------------------------------------------------------
     def publisher(self, key: str, model: type[M], *, express: bool = False,
-                  drop_when_congested: bool = True) -> TypedPublisher[M]:
+                  drop_when_congested: bool = False) -> TypedPublisher[M]:
+        """A typed publisher. Control traffic (scans, poses, commands, plans) blocks rather
+        than being dropped under congestion: lockstep matches every answer, and a dropped
+        command leaves a robot on its previous one until the timeout. Observation streams
+        (state, clock, status) pass ``drop_when_congested=True``."""
         congestion = (zenoh.CongestionControl.DROP if drop_when_congested
                       else zenoh.CongestionControl.BLOCK)
         handle = self.session.declare_publisher(

@@ -164,10 +164,16 @@ class RobotDefaults(_Config):
 
 
 class SimConfig(_Config):
-    """Simulator rates (Hz) and timeouts (s); ``human_v_max`` (m/s) caps every human."""
+    """Simulator rates (Hz) and timeouts (s); ``human_v_max`` (m/s) caps every human.
+
+    ``mocap_hz`` is the pose (and so control) rate in real time, as a Vicon system
+    delivers it; lockstep runs use ``lockstep_mocap_hz`` instead, with every scan taken
+    on a mocap frame, since each frame there costs a round trip through every agent.
+    """
 
     physics_hz: Positive = 100.0
     mocap_hz: Positive = 100.0
+    lockstep_mocap_hz: Positive = 20.0
     command_timeout_s: Positive = 0.5
     lockstep_timeout_s: Positive = 2.0
     state_hz: Positive = 20.0

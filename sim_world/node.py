@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from schemas.scenario import Scenario, ScenarioError, load_scenario
 
 from schemas.bus import Bus, Inbox, LivelinessEvent, Received, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
@@ -39,6 +38,7 @@ from schemas.messages import (
     Twist2D,
     WorldState,
 )
+from schemas.scenario import Scenario, ScenarioError, load_scenario
 
 from .build import lidar_spec, world_from_scenario
 from .errors import SimError
@@ -107,11 +107,13 @@ class SimNode:
         self.scan_pubs = {rid: bus.publisher(keys.robot_scan(rid), LaserScan)
                           for rid in self.robot_ids}
         self.frame_pub = bus.publisher(keys.mocap_frame(), MocapFrame, express=True)
-        self.state_pub = bus.publisher(keys.sim_state(), WorldState)
-        self.event_pub = bus.publisher(keys.sim_events(), SimEvent, drop_when_congested=False)
-        self.clock_pub = bus.publisher(keys.sim_clock(), Clock)
+        self.state_pub = bus.publisher(keys.sim_state(), WorldState, drop_when_congested=True)
+        self.event_pub = bus.publisher(keys.sim_events(), SimEvent)
+        self.clock_pub = bus.publisher(keys.sim_clock(), Clock, drop_when_congested=True)
         bus.liveliness_token(keys.alive("sim", "world"))
-        self._frame_every = max(1, round(scenario.sim.physics_hz / scenario.sim.mocap_hz))
+        mocap_hz = scenario.sim.lockstep_mocap_hz if lockstep else scenario.sim.mocap_hz
+        self._frame_every = max(1, round(scenario.sim.physics_hz / mocap_hz))
+        self._pending_scans: list[str] = []
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._frame_number = 0
         self._trajectory: list[tuple[float, str, float, float, float]] = []
@@ -180,8 +182,8 @@ class SimNode:
         self.frame_pub.put(MocapFrame(stamp=self.world.t, frame_number=self._frame_number,
                                       bodies=bodies))
 
-    def _publish_scans(self) -> list[str]:
-        due = [rid for rid in self.world.due_scans() if rid in self.scan_pubs]
+    def _publish_scans(self, due_scans: list[str]) -> list[str]:
+        due = [rid for rid in due_scans if rid in self.scan_pubs]
         if not due:
             return due
         ranges = self.world.scans(due)
@@ -230,14 +232,23 @@ class SimNode:
 
     def step(self, stop: threading.Event) -> None:
         world = self.world
-        if world.step_index % self._frame_every == 0:
-            self._publish_frame()
-            if self.lockstep:
+        frame_step = world.step_index % self._frame_every == 0
+        if self.lockstep:
+            # Scans wait for the next frame (at most one mocap period), so that every agent
+            # has its pose at the scan stamp exactly and no step costs an extra round trip.
+            self._pending_scans.extend(r for r in world.due_scans()
+                                       if r not in self._pending_scans)
+            if frame_step:
+                self._publish_frame()
                 self._await(set(self.robot_ids), "cmd_vel", world.t, stop)
-        due = self._publish_scans()
-        if self.lockstep and due:
-            self._await(set(due), "plan", world.t, stop)
-        if not self.lockstep:
+                due = self._publish_scans(self._pending_scans)
+                self._pending_scans = []
+                if due:
+                    self._await(set(due), "plan", world.t, stop)
+        else:
+            if frame_step:
+                self._publish_frame()
+            self._publish_scans(world.due_scans())
             self._apply(self.inbox.drain(), None)
         if world.step_index % self._state_every == 0:
             self._publish_state()
@@ -288,7 +299,11 @@ def main(config: zenoh.Config, keys: KeySpace, scenario: Scenario, *, lockstep: 
         node = SimNode(bus, scenario, world, lockstep, out_dir)
         if lockstep:
             node.wait_for_agents(start_timeout_s, stop)
+        started = time.monotonic()
         reason = node.run(stop)
+        wall = time.monotonic() - started
+        _log.info("stepped %.1f s sim time in %.1f s wall: %.2fx real time", world.t, wall,
+                  world.t / wall if wall > 0 else float("inf"))
         metrics = node.finish(reason)
         time.sleep(0.2)  # let the last events leave before the session closes
     _log.info("sim %s after %.1f s sim time: %s", reason, world.t, metrics.get("success"))
