@@ -151,8 +151,8 @@ def to_base_frame(ranges: np.ndarray, angle_min: float, angle_increment: float,
     out = np.where(hit_vs_open, np.fmin(rho[j], rho[k]), out)
     out = np.where(np.isneginf(rho[j]) | np.isneginf(rho[k]), -np.inf, out)
     # a ray on a beam (to rounding) takes that beam
-    out = np.where(np.abs(beta[k] - theta) <= 1e-9, rho[k], out)
-    out = np.where(np.abs(theta - beta[j]) <= 1e-9, rho[j], out)
+    out = np.where(np.abs(beta[k] - theta) <= 1e-12, rho[k], out)
+    out = np.where(np.abs(theta - beta[j]) <= 1e-12, rho[j], out)
     out = np.where(inside, out, np.nan)
     return out, float(angle_min + mount.yaw)
 

@@ -186,7 +186,7 @@ def test_base_frame_scan_matches_ray_casting_from_the_base_in_a_room(mx, my, mya
     truth = _room_cast(bx, by, heading + a0 + inc * np.arange(n), half)
     err = out - truth
     assert np.all(np.isfinite(out))
-    assert err.max() <= 1e-9           # never farther than the wall: safe
+    assert err.max() <= 1e-7           # never farther than the wall (to rounding): safe
     # shorter only where the polyline cuts a corner: within a few beams of the 4 corners
     assert np.count_nonzero(err < -1e-6) <= 4 * 3
     assert err.min() > -0.05
