@@ -46,7 +46,8 @@ class PerceptionParams(BaseModel):
     ``confirm_hits`` updates, deleted after ``tentative_max_misses`` /
     ``confirmed_max_age_s`` without an update. A confirmed track is moving when its
     speed is at least ``static_speed_mps``: 0.1 m/s sweeps 2.5 cm over the 0.25 s
-    planning horizon, inside the planner's 3 cm margin, so calling it static is safe.
+    planning horizon, inside the planner's 3 cm margin, so calling a slower body
+    static is safe.
     Estimates faster than ``max_speed_mps`` are not trusted (conservative rule).
     """
 
@@ -69,7 +70,7 @@ class PerceptionParams(BaseModel):
     max_fit_rms_m: float = Field(0.03, gt=0.0, allow_inf_nan=False)
     fit_iterations: int = Field(2, ge=1, le=50)
     # filter
-    accel_noise: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    accel_noise: float = Field(0.5, gt=0.0, allow_inf_nan=False)
     centre_std_m: float = Field(0.03, gt=0.0, allow_inf_nan=False)
     occluded_centre_std_m: float = Field(0.08, gt=0.0, allow_inf_nan=False)
     init_speed_std: float = Field(0.75, gt=0.0, allow_inf_nan=False)

@@ -154,7 +154,7 @@ class Perception:
         self._tracker.predict(stamp)
         if not cands.beams:
             self._tracker.step(stamp, np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool),
-                               np.zeros(0), np.zeros(0, bool))
+                               np.zeros(0), np.zeros(0, bool), pose[:2])
             return out
 
         beams = np.concatenate(cands.beams)
@@ -165,46 +165,44 @@ class Perception:
         clear = ~cands.occluded.any(axis=1) & (counts >= _RADIUS_MIN_BEAMS)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         rot = np.array([[c, -s], [s, c]])
-        r_ref, weight = self._radius_priors(cpts, groups, counts, clear, rot, pose)
+        # every centre of a track is measured with that track's radius, so a radius that
+        # is revised later (a first clear view) cannot show up as a velocity
+        track_r = self._nearby_track_radius(cpts, groups, counts, rot, pose)
+        has_track = np.isfinite(track_r)
+        r_ref = np.where(has_track, track_r, p.body_radius_prior)
+        weight = np.where(clear, p.radius_prior_weight, _PINNED)
         r_init = np.where(clear, tangent_radius(ranges_near(r, cands.beams),
                                                 half_widths(a, cands.beams)), r_ref)
         fit = fit_discs(cpts, groups, n_c, r_ref, weight, r_init, p.body_radius_min,
                         p.body_radius_max, p.fit_iterations)
         usable = fit.rms <= p.max_fit_rms_m
-        centres, radii = fit.centres, fit.radii
+        centres = fit.centres
+        shift = np.where(clear & has_track, r_ref - fit.radii, 0.0)
+        dist = np.maximum(np.hypot(centres[:, 0], centres[:, 1]), 1e-9)
+        centres = centres * (1.0 + shift / dist)[:, None]
         z = centres @ rot.T + pose[:2]
-        var = np.where(clear, p.centre_std_m, p.occluded_centre_std_m) ** 2
-        row_of = self._tracker.step(stamp, z, var, usable, radii, clear)
+        var = np.where(cands.occluded.any(axis=1), p.occluded_centre_std_m, p.centre_std_m) ** 2
+        row_of = self._tracker.step(stamp, z, var, usable, fit.radii, clear, pose[:2])
         return self._beam_motion(out, cands.beams, row_of, usable, z, rot)
 
-    def _radius_priors(self, cpts: np.ndarray, groups: np.ndarray, counts: np.ndarray,
-                       clear: np.ndarray, rot: np.ndarray,
-                       pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Prior radius (C,) m and weight (C,) of every candidate.
-
-        A partial view (occluded edge, or too few beams to show its curvature) next to a
-        track of known radius is pinned to that radius, so its fitted centre is the body
-        centre, not the centre of the visible part.
-        """
-        p = self._p
-        n_c = counts.shape[0]
-        r_ref = np.full(n_c, p.body_radius_prior)
-        weight = np.full(n_c, p.radius_prior_weight)
+    def _nearby_track_radius(self, cpts: np.ndarray, groups: np.ndarray, counts: np.ndarray,
+                             rot: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Radius (C,) m of the track each candidate will most likely join, NaN for none:
+        the nearest predicted track whose disc is within gate_max_m of the candidate's
+        mean point."""
         t = self._tracker.tracks
-        partial = np.flatnonzero(~clear)
-        if partial.size == 0 or not t.radius_known.any():
-            return r_ref, weight
-        known = np.flatnonzero(t.radius_known)
+        out = np.full(counts.shape[0], np.nan)
+        if not len(t):
+            return out
         mean = np.stack([np.bincount(groups, cpts[:, 0]), np.bincount(groups, cpts[:, 1])],
                         axis=1) / counts[:, None]
-        world = mean[partial] @ rot.T + pose[:2]
-        gap = np.hypot(world[:, None, 0] - t.x[None, known, 0],
-                       world[:, None, 1] - t.x[None, known, 1]) - t.radius[None, known]
+        world = mean @ rot.T + pose[:2]
+        gap = np.hypot(world[:, None, 0] - t.x[None, :, 0],
+                       world[:, None, 1] - t.x[None, :, 1]) - t.radius[None, :]
         near = np.argmin(gap, axis=1)
-        hit = gap[np.arange(partial.size), near] <= p.gate_max_m
-        r_ref[partial[hit]] = t.radius[known[near[hit]]]
-        weight[partial[hit]] = _PINNED
-        return r_ref, weight
+        hit = gap[np.arange(counts.shape[0]), near] <= self._p.gate_max_m
+        out[hit] = t.radius[near[hit]]
+        return out
 
     def _beam_motion(self, out: BeamMotion, runs: list[np.ndarray], row_of: np.ndarray,
                      usable: np.ndarray, z: np.ndarray, rot: np.ndarray) -> BeamMotion:

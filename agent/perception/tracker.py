@@ -141,12 +141,16 @@ class Tracker:
         self.stamp = stamp
 
     def step(self, stamp: float, z: np.ndarray, var: np.ndarray, usable: np.ndarray,
-             radii: np.ndarray, radius_clear: np.ndarray) -> np.ndarray:
+             radii: np.ndarray, radius_clear: np.ndarray, origin: np.ndarray) -> np.ndarray:
         """One scan of centre measurements; returns the track row of each (C,) or -1.
 
         z (C, 2) m world; var (C,) m^2; usable (C,) bool: may update or start a track;
         radii (C,) m fitted radius; radius_clear (C,) bool: that radius comes from a
-        clear, well-sampled view. Rows index :attr:`tracks` as it is after the call.
+        clear, well-sampled view; origin (2,) m world position of the sensor. z must be
+        measured with the matched track's radius (the pipeline does): when a clear view
+        revises a radius by dr, the track's centre moves dr away from the sensor with
+        it, since the near surface, not the centre, is what was seen. Rows index
+        :attr:`tracks` as it is after the call.
         """
         p = self._p
         self.predict(stamp)
@@ -165,7 +169,11 @@ class Tracker:
                 fresh = clear & ~t.radius_known[rows]
                 blended = np.where(fresh, radii[cols],
                                    (1 - _RADIUS_ALPHA) * r_old + _RADIUS_ALPHA * radii[cols])
-                t.radius[rows] = np.where(clear, blended, r_old)
+                r_new = np.where(clear, blended, r_old)
+                away = t.x[rows, :2] - origin
+                away /= np.maximum(np.hypot(away[:, 0], away[:, 1]), 1e-9)[:, None]
+                t.x[rows, :2] += (r_new - r_old)[:, None] * away
+                t.radius[rows] = r_new
                 t.radius_known[rows] |= clear
                 t.hits[rows] += 1
                 t.last_update[rows] = stamp
