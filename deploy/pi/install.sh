@@ -68,7 +68,10 @@ mkdir -p "$prefix"
 # the agent and the bridge need numpy, pydantic, msgpack, zenoh and rosbags (all have
 # aarch64 wheels for Python 3.11)
 "$prefix/venv/bin/pip" install "$source_path"
+# the ROS 2 bridge decodes CDR with rosbags
+"$prefix/venv/bin/python" -c "import rosbags" 2>/dev/null || "$prefix/venv/bin/pip" install rosbags
 "$prefix/venv/bin/insetnav" agent --help >/dev/null
+"$prefix/venv/bin/insetnav" ros2-bridge --help >/dev/null
 
 echo "== configuration in $etc"
 install -d -m 0750 "$etc" "$etc/clients"
