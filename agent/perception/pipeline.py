@@ -149,8 +149,8 @@ class Perception:
         pts = np.stack([rg * np.cos(a), rg * np.sin(a)], axis=1)
         full = is_full_turn(a)
         spacing = abs(math.remainder(float(a[1] - a[0]), 2.0 * math.pi)) if n > 1 else 0.0
-        structure = structure_mask(pts, good, labels, members, full, spacing, p)
-        cands = body_candidates(r, labels, members, structure, full, range_max, p)
+        structure, on_line = structure_mask(pts, good, labels, members, full, spacing, p)
+        cands = body_candidates(r, labels, members, structure, on_line, full, range_max, p)
         self._tracker.predict(stamp)
         if not cands.beams:
             self._tracker.step(stamp, np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool),

@@ -155,8 +155,9 @@ def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
 
 def structure_mask(points: np.ndarray, good: np.ndarray, labels: np.ndarray,
                    members: list[np.ndarray], full_turn: bool, beam_spacing: float,
-                   params: PerceptionParams) -> np.ndarray:
-    """(B,) bool: beams on walls (static structure).
+                   params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
+    """(B,) bool beams on walls (static structure), and (B,) bool beams that lie on the
+    infinite line of a wall (within line_tol_m; a superset, see :func:`body_candidates`).
 
     points (B, 2) m in the sensor frame; good (B,) clustered returns; labels and
     members from :func:`cluster_labels` / :func:`cluster_members`. A wall is a straight
@@ -192,8 +193,9 @@ def structure_mask(points: np.ndarray, good: np.ndarray, labels: np.ndarray,
                 lines.append(run[a])
                 lines.append(run[b])
     rest = np.flatnonzero(good & ~mask)
+    on_line = mask.copy()
     if not lines or rest.size == 0:
-        return mask
+        return mask, on_line
     ends = points[lines]  # (2L, 2): first and last beam of every wall
     p0 = ends[0::2]
     seg = ends[1::2] - p0
@@ -210,9 +212,10 @@ def structure_mask(points: np.ndarray, good: np.ndarray, labels: np.ndarray,
     step = rho * rho * beam_spacing / np.maximum(cross, 1e-9)
     ext = params.line_min_length_m + 4.0 * step
     near_end = (along >= -ext) & (along <= length[None, :] + ext)
-    on = (off <= tol) & (near_end | grazing)
-    mask[rest[on.any(axis=1)]] = True
-    return mask
+    on_any = off <= tol
+    mask[rest[(on_any & (near_end | grazing)).any(axis=1)]] = True
+    on_line[rest[on_any.any(axis=1)]] = True
+    return mask, on_line
 
 
 @dataclass(frozen=True)
@@ -229,9 +232,14 @@ class Candidates:
 
 
 def body_candidates(ranges: np.ndarray, labels: np.ndarray, members: list[np.ndarray],
-                    structure: np.ndarray, full_turn: bool, range_max: float,
-                    params: PerceptionParams) -> Candidates:
-    """Split every cluster into runs of non-structure beams and flag their edges."""
+                    structure: np.ndarray, on_line: np.ndarray, full_turn: bool,
+                    range_max: float, params: PerceptionParams) -> Candidates:
+    """Split every cluster into runs of non-structure beams and flag their edges.
+
+    A run whose every beam lies on the line of some wall is a piece of wall cut off by
+    shadows or breaks, not a body, and is dropped (a disc cannot put two or more beams
+    within line_tol_m of a line unless it touches that line).
+    """
     n = ranges.shape[0]
     r = np.asarray(ranges, dtype=np.float64)
     runs: list[np.ndarray] = []
@@ -240,10 +248,11 @@ def body_candidates(ranges: np.ndarray, labels: np.ndarray, members: list[np.nda
         if not free.any():
             continue
         if free.all():
-            runs.append(idx)
-            continue
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], free.astype(np.int8), [0]])))
-        runs.extend(idx[a:b] for a, b in zip(edges[0::2], edges[1::2], strict=True))
+            pieces = [idx]
+        else:
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], free.astype(np.int8), [0]])))
+            pieces = [idx[a:b] for a, b in zip(edges[0::2], edges[1::2], strict=True)]
+        runs.extend(run for run in pieces if not on_line[run].all())
     occluded = np.ones((len(runs), 2), dtype=bool)
     gap = params.break_min_m
     for k, run in enumerate(runs):

@@ -46,7 +46,8 @@ def scan_at(t: float, bodies: list[tuple[np.ndarray, np.ndarray, float]], noise:
     return ranges, pose
 
 
-def beams_on(t: float, body: tuple[np.ndarray, np.ndarray, float], ranges: np.ndarray) -> np.ndarray:
+def beams_on(t: float, body: tuple[np.ndarray, np.ndarray, float],
+             ranges: np.ndarray) -> np.ndarray:
     """Beams whose return is the surface of this body (ground truth)."""
     pose = robot_pose(t)
     p0, v, r = body

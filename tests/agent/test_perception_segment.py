@@ -100,7 +100,7 @@ def test_room_walls_are_structure(x: float, y: float, yaw: float) -> None:
     labels, good = cluster_labels(ranges, ANGLES, RMIN, RMAX, P)
     pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
-    mask = structure_mask(pts, good, labels, cluster_members(labels), True, 2 * math.pi / B, P)
+    mask, _ = structure_mask(pts, good, labels, cluster_members(labels), True, 2 * math.pi / B, P)
     assert mask[good].all()
 
 
@@ -124,7 +124,7 @@ def test_bodies_are_never_walls(dist: float, bearing: float, radius: float, nois
     labels, good = cluster_labels(ranges, ANGLES, RMIN, RMAX, P)
     pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
-    mask = structure_mask(pts, good, labels, cluster_members(labels), True, 2 * math.pi / B, P)
+    mask, _ = structure_mask(pts, good, labels, cluster_members(labels), True, 2 * math.pi / B, P)
     # the disc's own silhouette, excluding the beams where it meets the wall behind it
     core = hits & np.roll(hits, 1) & np.roll(hits, -1)
     assert not mask[core].any()
@@ -138,8 +138,8 @@ def test_occluded_edge_is_flagged() -> None:
     members = cluster_members(labels)
     pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
-    mask = structure_mask(pts, good, labels, members, True, 2 * math.pi / B, P)
-    cands = body_candidates(ranges, labels, members, mask, True, RMAX, P)
+    mask, _ = structure_mask(pts, good, labels, members, True, 2 * math.pi / B, P)
+    cands = body_candidates(ranges, labels, members, mask, mask, True, RMAX, P)
     assert len(cands.beams) == 2
     near = [float(np.min(ranges[b])) for b in cands.beams]
     i_front, i_back = int(np.argmin(near)), int(np.argmax(near))
@@ -154,5 +154,6 @@ def test_partial_field_of_view_edges_are_unknown() -> None:
     ranges[:4] = 2.0  # cut by the edge of the field of view
     labels, _ = cluster_labels(ranges, angles, RMIN, RMAX, P)
     members = cluster_members(labels)
-    cands = body_candidates(ranges, labels, members, np.zeros(101, bool), False, RMAX, P)
+    none = np.zeros(101, bool)
+    cands = body_candidates(ranges, labels, members, none, none, False, RMAX, P)
     assert cands.occluded.tolist() == [[True, False]]

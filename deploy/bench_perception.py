@@ -1,0 +1,397 @@
+"""``insetnav bench perception``: the tracker against simulator ground truth, and its effect.
+
+Replay mode (default): record scans, poses and the true state of every body from a
+scenario run in sim_world (or ``--load`` a recording saved with ``--save``), replay
+them through a fresh :class:`agent.perception.Perception` per robot and report, against
+ground truth: velocity RMSE and bias by range and by relative speed, how often a
+moving body is missed (treated static), the false moving-track rate on static walls,
+track latency (scans from first sight to a confirmed moving track) and update time.
+
+``--closed-loop``: each scenario x seed is run with perception on (for every
+``--modes`` velocity mode) and with every point treated as static, reporting
+collisions, min clearance and makespan. The harness here is lockstep World +
+Navigator + Perception in one process (no zenoh): every robot's pose is the true one
+at its scan stamp, control runs at the mocap rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import json
+import math
+import time
+from collections import defaultdict
+
+import numpy as np
+
+from agent.errors import InvalidScanError
+from agent.navigator import Navigator
+from agent.params import params_from_mapping
+from agent.perception import Perception, PerceptionParams
+from agent.scan import ScanInput
+from schemas.scenario import Scenario, load_scenario
+from sim_world.build import lidar_spec, world_from_scenario
+
+from .launcher import agent_params, scenario_path
+
+__all__ = ["add_arguments", "closed_loop", "evaluate", "run", "truth_labels"]
+
+_RANGE_BINS = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0)
+_SPEED_BINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 10.0)
+_MOVING_MPS = 0.1  # a body this fast or faster is moving in the ground truth
+_STILL_MPS = 0.02
+
+
+def _variant(scenario: Scenario, seed: int, noise: float | None) -> Scenario:
+    update: dict[str, object] = {"seed": seed}
+    if noise is not None:
+        update["sensor"] = scenario.sensor.model_copy(update={"noise_std": noise})
+    return scenario.model_copy(update=update)
+
+
+def closed_loop(scenario: Scenario, *, perception: bool, velocity_mode: str | None = None,
+                pparams: PerceptionParams | None = None,
+                record: bool = False) -> tuple[dict, list[dict]]:
+    """Run a scenario to its end; returns (metrics.json dict, recorded scans if asked)."""
+    world = world_from_scenario(scenario, np.random.default_rng(scenario.seed))
+    spec = lidar_spec(scenario)
+    angles = spec.angles()
+    navs: dict[str, Navigator] = {}
+    percs: dict[str, Perception] = {}
+    override = {} if velocity_mode is None else {"velocity_mode": velocity_mode}
+    for robot in scenario.robots:
+        params = params_from_mapping({**agent_params(scenario, robot), **override})
+        navs[robot.id] = Navigator(params)
+        navs[robot.id].set_goal(np.array(robot.goal))
+        percs[robot.id] = Perception(pparams or PerceptionParams())
+    frame_every = max(1, round(scenario.sim.physics_hz / scenario.sim.mocap_hz))
+    records: list[dict] = []
+    plan_ms: list[float] = []
+    while not world.all_arrived() and world.t < scenario.duration_s:
+        t = world.t
+        snap = world.snapshot()
+        pose_of = dict(zip(snap.ids, snap.poses, strict=True))
+        due = [rid for rid in world.due_scans() if rid in navs]
+        if due:
+            for rid, row in zip(due, world.scans(due), strict=True):
+                pose = pose_of[rid]
+                ranges = row.astype(np.float64)
+                scan = ScanInput(ranges, spec.angle_min, spec.angle_increment)
+                t0 = time.perf_counter()
+                if perception:
+                    m = percs[rid].update(ranges, angles, pose, t, spec.range_min,
+                                          spec.range_max)
+                    scan = ScanInput(ranges, spec.angle_min, spec.angle_increment,
+                                     velocities=m.velocities, moving=m.moving,
+                                     unconfirmed=m.unconfirmed)
+                with contextlib.suppress(InvalidScanError):  # the navigator holds itself
+                    navs[rid].on_scan(scan, pose, t)
+                plan_ms.append((time.perf_counter() - t0) * 1e3)
+                if record:
+                    records.append({"robot": rid, "t": t, "ranges": row, "pose": pose.copy(),
+                                    "ids": snap.ids, "poses": snap.poses,
+                                    "velocities": snap.velocities, "radii": snap.radii})
+        if world.step_index % frame_every == 0:
+            for rid, nav in navs.items():
+                v, w = nav.on_pose(pose_of[rid])
+                world.set_command(rid, v, w)
+        world.step()
+    ms = np.asarray(plan_ms) if plan_ms else np.zeros(1)
+    planner = {"plans": len(plan_ms), "compute_ms_median": float(np.median(ms)),
+               "compute_ms_p99": float(np.percentile(ms, 99)), "deadline_misses": 0}
+    return world.metrics.to_dict(planner=planner, messages={"rejected": 0}), records
+
+
+def truth_labels(rec: dict, angles: np.ndarray, tol: float) -> np.ndarray:
+    """(B,) index into rec['ids'] of the body each beam hit, -1 for the static map / none."""
+    pose = rec["pose"]
+    th = pose[2] + angles
+    ux, uy = np.cos(th), np.sin(th)
+    rel = rec["poses"][:, :2] - pose[:2]  # (K, 2)
+    proj = ux[:, None] * rel[None, :, 0] + uy[:, None] * rel[None, :, 1]  # (B, K)
+    c = (rel * rel).sum(axis=1) - rec["radii"] ** 2
+    disc = proj * proj - c[None, :]
+    hit = (disc >= 0.0) & (proj > 0.0) & (c[None, :] > 0.0)
+    t = np.where(hit, proj - np.sqrt(np.where(hit, disc, 0.0)), np.inf)
+    measured = np.asarray(rec["ranges"], dtype=np.float64)[:, None]
+    with np.errstate(invalid="ignore"):
+        gap = np.abs(t - measured)  # inf - inf (no hit, no return) is NaN: not close
+    best = np.where(gap <= tol, gap, np.inf)
+    k = np.argmin(best, axis=1)
+    return np.where(np.isfinite(best[np.arange(best.shape[0]), k]), k, -1)
+
+
+def _binned(rows: list[tuple[float, float, np.ndarray, np.ndarray]], col: int,
+            edges: tuple[float, ...]) -> list[dict]:
+    out = []
+    for lo, hi in itertools.pairwise(edges):
+        sel = [r for r in rows if lo <= r[col] < hi]
+        if not sel:
+            continue
+        err = np.array([r[2] - r[3] for r in sel])
+        true = np.array([r[3] for r in sel])
+        speed = np.hypot(true[:, 0], true[:, 1])
+        est_speed = np.hypot(*np.array([r[2] for r in sel]).T)
+        out.append({"lo": lo, "hi": hi, "n": len(sel),
+                    "rmse": float(np.sqrt(np.mean((err ** 2).sum(axis=1)))),
+                    "speed_bias": float(np.mean(est_speed - speed)),
+                    "mean_err": [float(x) for x in err.mean(axis=0)]})
+    return out
+
+
+def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_max: float,
+             noise: float, pparams: PerceptionParams) -> dict:
+    """Replay the records (per robot, in stamp order) and score against their truth."""
+    percs: dict[str, Perception] = defaultdict(lambda: Perception(pparams))
+    rows: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # range, rel speed, est, true
+    counts = defaultdict(int)
+    wall_tracks: set[tuple[str, int]] = set()
+    episodes: dict[tuple[str, str], list[int | None]] = defaultdict(list)
+    age: dict[tuple[str, str], int] = {}
+    upd_ms: list[float] = []
+    for rec in records:
+        rid, pose = rec["robot"], rec["pose"]
+        observer = f"{rec.get('run', '')}/{rid}"
+        ranges = np.asarray(rec["ranges"], dtype=np.float64)
+        t0 = time.perf_counter()
+        m = percs[observer].update(ranges, angles, pose, rec["t"], range_min, range_max)
+        upd_ms.append((time.perf_counter() - t0) * 1e3)
+        truth = truth_labels(rec, angles, 3.0 * noise + 0.02)
+        good = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
+        wall = good & (truth < 0)
+        counts["wall_beams"] += int(wall.sum())
+        counts["wall_moving_beams"] += int((wall & m.moving).sum())
+        counts["wall_unconfirmed_beams"] += int((wall & m.unconfirmed).sum())
+        counts["scans"] += 1
+        counts["scans_wall_moving"] += int((wall & m.moving).any())
+        wall_tracks.update((observer, int(i)) for i in np.unique(m.track_id[wall & m.moving]))
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        me = rec["ids"].index(rid)
+        v_self = rec["velocities"][me]
+        visible = set()
+        for k in np.unique(truth[truth >= 0]).tolist():
+            on = truth == k
+            if on.sum() < 2 or k == me:
+                continue
+            body = rec["ids"][k]
+            visible.add(body)
+            v_true = rec["velocities"][k]
+            speed = float(np.hypot(*v_true))
+            moving = m.moving[on].mean() >= 0.5
+            kind = "moving" if moving else "unconfirmed" if m.unconfirmed[on].mean() >= 0.5 \
+                else "static"
+            if speed >= _MOVING_MPS:
+                counts[f"moving_body_{kind}"] += 1
+                key = (observer, body)
+                if key not in age:
+                    age[key] = 0
+                    episodes[key].append(None)
+                age[key] += 1
+                if moving and episodes[key][-1] is None:
+                    episodes[key][-1] = age[key]
+            elif speed <= _STILL_MPS:
+                counts[f"still_body_{kind}"] += 1
+            if moving:
+                vs = m.velocities[on & m.moving].mean(axis=0)
+                v_est = np.array([c * vs[0] - s * vs[1], s * vs[0] + c * vs[1]])
+                dist = float(np.hypot(*(rec["poses"][k, :2] - pose[:2])))
+                rows.append((dist, float(np.hypot(*(v_true - v_self))), v_est, v_true))
+        for key in [k for k in age if k[0] == observer and k[1] not in visible]:
+            del age[key]  # the episode ended; a new sighting starts a new one
+    lat = [x for eps in episodes.values() for x in eps]
+    done = [x for x in lat if x is not None]
+    ms = np.asarray(upd_ms)
+    scan_minutes = counts["scans"] / (5.0 * 60.0)
+    moving_total = sum(counts[f"moving_body_{k}"] for k in ("moving", "unconfirmed", "static"))
+    return {
+        "velocity_by_range": _binned(rows, 0, _RANGE_BINS),
+        "velocity_by_relative_speed": _binned(rows, 1, _SPEED_BINS),
+        "velocity_all": _binned(rows, 0, (0.0, 100.0)),
+        "moving_body_scans": moving_total,
+        "moving_body_fraction": {k: counts[f"moving_body_{k}"] / max(moving_total, 1)
+                                 for k in ("moving", "unconfirmed", "static")},
+        "still_body_scans": {k: counts[f"still_body_{k}"]
+                             for k in ("moving", "unconfirmed", "static")},
+        "wall_beam_moving_rate": counts["wall_moving_beams"] / max(counts["wall_beams"], 1),
+        "wall_beam_unconfirmed_rate": counts["wall_unconfirmed_beams"]
+        / max(counts["wall_beams"], 1),
+        "scans_with_moving_wall_beam": counts["scans_wall_moving"] / max(counts["scans"], 1),
+        "false_wall_tracks_per_robot_minute": len({k for k in wall_tracks if k[1] >= 0})
+        / max(scan_minutes, 1e-9),
+        "latency_scans": {"episodes": len(lat), "confirmed": len(done),
+                          "median": float(np.median(done)) if done else None,
+                          "p90": float(np.percentile(done, 90)) if done else None},
+        "update_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
+                      "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},
+        "scans": counts["scans"],
+    }
+
+
+def _save(path: str, records: list[dict], meta: dict) -> None:
+    arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta))}
+    for i, rec in enumerate(records):
+        for key in ("ranges", "pose", "poses", "velocities", "radii"):
+            arrays[f"{i}/{key}"] = np.asarray(rec[key])
+        arrays[f"{i}/info"] = np.array(json.dumps({"robot": rec["robot"], "t": rec["t"],
+                                                   "run": rec.get("run", ""),
+                                                   "ids": list(rec["ids"])}))
+    np.savez_compressed(path, **arrays)
+
+
+def _load(path: str) -> tuple[list[dict], dict]:
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        records = []
+        for i in range(meta["n"]):
+            info = json.loads(str(data[f"{i}/info"]))
+            rec = {k: data[f"{i}/{k}"] for k in ("ranges", "pose", "poses", "velocities",
+                                                  "radii")}
+            records.append({**rec, "robot": info["robot"], "t": info["t"],
+                            "run": info["run"], "ids": tuple(info["ids"])})
+    return records, meta
+
+
+def _replay(args: argparse.Namespace, pparams: PerceptionParams) -> dict:
+    if args.load:
+        records, meta = _load(args.load)
+    else:
+        records, meta = [], {}
+        for name in args.scenario:
+            base = load_scenario(scenario_path(name))
+            for k in range(args.seeds):
+                sc = _variant(base, base.seed + k, args.noise)
+                _, rec = closed_loop(sc, perception=True, pparams=pparams, record=True)
+                for r in rec:
+                    r["run"] = f"{name}/{k}"  # one tracker per run and robot
+                records.extend(rec)
+                spec = lidar_spec(sc)
+                meta = {"beams": spec.beams, "angle_min": spec.angle_min,
+                        "angle_increment": spec.angle_increment, "range_min": spec.range_min,
+                        "range_max": spec.range_max, "noise": sc.sensor.noise_std}
+        meta["n"] = len(records)
+        if args.save:
+            _save(args.save, records, meta)
+    angles = meta["angle_min"] + meta["angle_increment"] * np.arange(meta["beams"])
+    return evaluate(records, angles, meta["range_min"], meta["range_max"], meta["noise"],
+                    pparams)
+
+
+def _closed_loop_table(args: argparse.Namespace, pparams: PerceptionParams) -> list[dict]:
+    rows = []
+    variants = [("static", None)] + [(f"perception/{m}", m) for m in args.modes]
+    for name in args.scenario:
+        base = load_scenario(scenario_path(name))
+        for label, mode in variants:
+            runs = []
+            for k in range(args.seeds):
+                sc = _variant(base, base.seed + k, args.noise)
+                t0 = time.perf_counter()
+                metrics, _ = closed_loop(sc, perception=mode is not None, velocity_mode=mode,
+                                         pparams=pparams)
+                metrics["wall_s"] = time.perf_counter() - t0
+                runs.append(metrics)
+            clear = [r["min_clearance_m"] for r in runs if r["min_clearance_m"] is not None]
+            spans = [r["makespan_s"] for r in runs if r["makespan_s"] is not None]
+            rows.append({
+                "scenario": name, "variant": label, "runs": len(runs),
+                "success": sum(r["success"] for r in runs),
+                "collisions": sum(r["n_collisions"] for r in runs),
+                "runs_with_collision": sum(r["n_collisions"] > 0 for r in runs),
+                "min_clearance_m": min(clear) if clear else None,
+                "median_min_clearance_m": float(np.median(clear)) if clear else None,
+                "makespan_median_s": float(np.median(spans)) if spans else None,
+                "makespan_max_s": max(spans) if spans else None,
+                "all_arrived": len(spans),
+                "plan_ms_median": float(np.median([r["planner"]["compute_ms_median"]
+                                                   for r in runs])),
+                "wall_s": float(sum(r["wall_s"] for r in runs)),
+            })
+            if not args.json:
+                _print_closed(rows[-1])
+    return rows
+
+
+def _print_closed(r: dict) -> None:
+    def f(x: float | None, spec: str) -> str:
+        return "-" if x is None else format(x, spec)
+
+    print(f"{r['scenario']:>16} {r['variant']:>26}  ok {r['success']:>2}/{r['runs']}  "
+          f"collisions {r['collisions']:>3} (in {r['runs_with_collision']} runs)  "
+          f"min clear {f(r['min_clearance_m'], '+.3f')} (median "
+          f"{f(r['median_min_clearance_m'], '+.3f')})  makespan median "
+          f"{f(r['makespan_median_s'], '.1f')} max {f(r['makespan_max_s'], '.1f')} s "
+          f"[{r['all_arrived']} finished]  plan {r['plan_ms_median']:.2f} ms  "
+          f"({r['wall_s']:.0f} s)", flush=True)
+
+
+def _print_replay(rep: dict) -> None:
+    print(f"scans {rep['scans']}, update ms median {rep['update_ms']['median']:.3f} p90 "
+          f"{rep['update_ms']['p90']:.3f} p99 {rep['update_ms']['p99']:.3f} max "
+          f"{rep['update_ms']['max']:.3f}")
+    for title, key in (("range (m)", "velocity_by_range"),
+                       ("relative speed (m/s)", "velocity_by_relative_speed"),
+                       ("all", "velocity_all")):
+        print(f"velocity error by {title}:")
+        for b in rep[key]:
+            print(f"  [{b['lo']:.2f}, {b['hi']:.2f})  n {b['n']:>6}  rmse {b['rmse']:.3f} m/s  "
+                  f"speed bias {b['speed_bias']:+.3f} m/s  mean err "
+                  f"({b['mean_err'][0]:+.3f}, {b['mean_err'][1]:+.3f})")
+    fr = rep["moving_body_fraction"]
+    print(f"moving body-scans {rep['moving_body_scans']}: on moving tracks {fr['moving']:.3f}, "
+          f"unconfirmed {fr['unconfirmed']:.3f}, missed (static) {fr['static']:.3f}")
+    print(f"still body-scans (moving/unconfirmed/static): {rep['still_body_scans']}")
+    print(f"static walls: moving beams {rep['wall_beam_moving_rate']:.5f}, unconfirmed beams "
+          f"{rep['wall_beam_unconfirmed_rate']:.5f}, scans with a moving wall beam "
+          f"{rep['scans_with_moving_wall_beam']:.4f}, false moving wall tracks "
+          f"{rep['false_wall_tracks_per_robot_minute']:.2f} per robot-minute")
+    lat = rep["latency_scans"]
+    print(f"latency: {lat['confirmed']}/{lat['episodes']} sightings confirmed moving, "
+          f"median {lat['median']} p90 {lat['p90']} scans")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        pparams = PerceptionParams.model_validate(json.loads(args.params or "{}"))
+    except (ValueError, TypeError) as err:
+        print(f"bench perception: bad --params: {err}")
+        return 2
+    try:
+        if args.closed_loop:
+            out: object = _closed_loop_table(args, pparams)
+        else:
+            out = _replay(args, pparams)
+            if not args.json:
+                _print_replay(out)  # type: ignore[arg-type]
+    except (OSError, ValueError) as err:
+        print(f"bench perception: {err}")
+        return 2
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", nargs="+", default=["humans_crossing"],
+                        help="scenario names or files (default humans_crossing)")
+    parser.add_argument("--seeds", type=_positive_int, default=1,
+                        help="seeds per scenario: scenario seed + 0..N-1 (default 1)")
+    parser.add_argument("--noise", type=float, default=None,
+                        help="override the LiDAR range noise std (m)")
+    parser.add_argument("--params", default=None, help="PerceptionParams overrides as JSON")
+    parser.add_argument("--save", default=None, help="save the recording (.npz) for replays")
+    parser.add_argument("--load", default=None, help="replay a saved recording instead")
+    parser.add_argument("--closed-loop", action="store_true",
+                        help="compare perception on (per --modes) with all-static runs")
+    parser.add_argument("--modes", nargs="+", default=["exact"],
+                        choices=["exact", "speed_only", "direction_only", "worst_case"],
+                        help="velocity modes for --closed-loop (default exact)")
+    parser.add_argument("--json", action="store_true", help="print one JSON document")
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
