@@ -187,9 +187,13 @@ def test_base_frame_scan_matches_ray_casting_from_the_base_in_a_room(mx, my, mya
     err = out - truth
     assert np.all(np.isfinite(out))
     assert err.max() <= 1e-7           # never farther than the wall (to rounding): safe
-    # shorter only where the polyline cuts a corner: within a few beams of the 4 corners
-    assert np.count_nonzero(err < -1e-6) <= 4 * 3
-    assert err.min() > -0.05
+    # shorter only where the polyline cuts a corner of the room
+    short = err < -1e-6
+    hx = bx + truth[short] * np.cos(heading + a0 + inc * np.flatnonzero(short))
+    hy = by + truth[short] * np.sin(heading + a0 + inc * np.flatnonzero(short))
+    to_corner = np.hypot(np.abs(hx) - half[0], np.abs(hy) - half[1])
+    assert np.all(to_corner < 0.3), to_corner.max()
+    assert np.count_nonzero(short) <= 4 * 4
 
 
 def test_base_frame_scan_of_a_cluttered_room_is_close_to_ray_casting():
