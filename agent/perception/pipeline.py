@@ -18,13 +18,7 @@ import numpy as np
 from agent.perception.errors import InvalidPerceptionInputError
 from agent.perception.fit import fit_discs, tangent_radius
 from agent.perception.params import PerceptionParams
-from agent.perception.segment import (
-    body_candidates,
-    cluster_labels,
-    cluster_members,
-    is_full_turn,
-    structure_mask,
-)
+from agent.perception.segment import Runs, body_candidates, clusters, structure_mask
 from agent.perception.tracker import Tracker
 
 __all__ = ["BeamMotion", "Perception", "TrackSnapshot"]
@@ -95,22 +89,6 @@ def _validate(ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: f
     return r, a, p
 
 
-def ranges_near(ranges: np.ndarray, runs: list[np.ndarray]) -> np.ndarray:
-    """Nearest range (C,) m of every run of beams."""
-    return np.array([float(ranges[b].min()) for b in runs])
-
-
-def half_widths(angles: np.ndarray, runs: list[np.ndarray]) -> np.ndarray:
-    """Half the angular width (C,) rad of every run, counting half a beam spacing beyond
-    each edge beam (the silhouette edge lies between the edge beam and the next)."""
-    out = np.empty(len(runs))
-    for k, b in enumerate(runs):
-        span = abs(math.remainder(float(angles[b[-1]] - angles[b[0]]), 2.0 * math.pi))
-        step = span / (b.shape[0] - 1) if b.shape[0] > 1 else 0.0
-        out[k] = 0.5 * (span + step)
-    return out
-
-
 class Perception:
     """Tracks the bodies around one robot from its scans; see the module docstring."""
 
@@ -143,26 +121,25 @@ class Perception:
         if not self._p.enabled or n == 0:
             return out
         p = self._p
-        labels, good = cluster_labels(r, a, range_min, range_max, p)
-        members = cluster_members(labels)
+        cl, good, link, full = clusters(r, a, range_min, range_max, p)
         rg = np.where(good, r, 0.0)
         pts = np.stack([rg * np.cos(a), rg * np.sin(a)], axis=1)
-        full = is_full_turn(a)
         spacing = abs(math.remainder(float(a[1] - a[0]), 2.0 * math.pi)) if n > 1 else 0.0
-        structure, on_line = structure_mask(pts, good, labels, members, full, spacing, p)
-        cands = body_candidates(r, labels, members, structure, on_line, full, range_max, p)
+        structure, on_line = structure_mask(pts, good, cl, link, full, spacing, p)
+        cands = body_candidates(r, good, link, structure, on_line, full, range_max, p)
+        runs = cands.runs
         self._tracker.predict(stamp)
-        if not cands.beams:
+        if not len(runs):
             self._tracker.step(stamp, np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool),
                                np.zeros(0), np.zeros(0, bool), pose[:2])
             return out
 
-        beams = np.concatenate(cands.beams)
-        n_c = len(cands.beams)
-        counts = np.array([b.shape[0] for b in cands.beams])
-        groups = np.repeat(np.arange(n_c), counts)
-        cpts = pts[beams]
-        clear = ~cands.occluded.any(axis=1) & (counts >= _RADIUS_MIN_BEAMS)
+        n_c = len(runs)
+        counts = runs.sizes
+        groups = runs.groups
+        cpts = pts[runs.order]
+        occluded = cands.occluded.any(axis=1)
+        clear = ~occluded & (counts >= _RADIUS_MIN_BEAMS)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         rot = np.array([[c, -s], [s, c]])
         # every centre of a track is measured with that track's radius, so a radius that
@@ -171,8 +148,8 @@ class Perception:
         has_track = np.isfinite(track_r)
         r_ref = np.where(has_track, track_r, p.body_radius_prior)
         weight = np.where(clear, p.radius_prior_weight, _PINNED)
-        r_init = np.where(clear, tangent_radius(ranges_near(r, cands.beams),
-                                                half_widths(a, cands.beams)), r_ref)
+        r_init = np.where(clear, tangent_radius(np.minimum.reduceat(r[runs.order], runs.starts),
+                                                _half_widths(a, runs)), r_ref)
         fit = fit_discs(cpts, groups, n_c, r_ref, weight, r_init, p.body_radius_min,
                         p.body_radius_max, p.fit_iterations)
         usable = fit.rms <= p.max_fit_rms_m
@@ -181,9 +158,9 @@ class Perception:
         dist = np.maximum(np.hypot(centres[:, 0], centres[:, 1]), 1e-9)
         centres = centres * (1.0 + shift / dist)[:, None]
         z = centres @ rot.T + pose[:2]
-        var = np.where(cands.occluded.any(axis=1), p.occluded_centre_std_m, p.centre_std_m) ** 2
+        var = np.where(occluded, p.occluded_centre_std_m, p.centre_std_m) ** 2
         row_of = self._tracker.step(stamp, z, var, usable, fit.radii, clear, pose[:2])
-        return self._beam_motion(out, cands.beams, row_of, usable, z, rot)
+        return self._beam_motion(out, runs, row_of, usable, z, rot)
 
     def _nearby_track_radius(self, cpts: np.ndarray, groups: np.ndarray, counts: np.ndarray,
                              rot: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -204,31 +181,47 @@ class Perception:
         out[hit] = t.radius[near[hit]]
         return out
 
-    def _beam_motion(self, out: BeamMotion, runs: list[np.ndarray], row_of: np.ndarray,
+    def _beam_motion(self, out: BeamMotion, runs: Runs, row_of: np.ndarray,
                      usable: np.ndarray, z: np.ndarray, rot: np.ndarray) -> BeamMotion:
         p = self._p
         t = self._tracker.tracks
-        vel_scan = t.x[:, 2:] @ rot  # world -> scan frame: R^T v, row-wise
-        speed = np.hypot(t.x[:, 2], t.x[:, 3])
-        safe = np.where(speed > 0.0, speed, 1.0)
-        u = t.x[:, 2:] / safe[:, None]
-        pvv = t.p[:, 2:, 2:]
-        speed_var = np.einsum("ti,tij,tj->t", u, pvv, u)
-        speed_std = np.sqrt(np.maximum(speed_var, 0.0))
-        for k, run in enumerate(runs):
-            row = int(row_of[k])
-            if row < 0:
-                if not usable[k] and len(t):
-                    # ambiguous shape (e.g. two bodies merged) next to a track: conservative
-                    gap = np.hypot(t.x[:, 0] - z[k, 0], t.x[:, 1] - z[k, 1])
-                    if float(gap.min()) <= p.gate_max_m + p.body_radius_max:
-                        out.unconfirmed[run] = True
-                continue
-            out.track_id[run] = t.ids[row]
-            if not t.confirmed[row] or speed[row] > p.max_speed_mps:
-                out.unconfirmed[run] = True
-            elif speed[row] >= p.static_speed_mps:
-                out.moving[run] = True
-                out.velocities[run] = vel_scan[row]
-                out.speed_std[run] = speed_std[row]
+        n_c = row_of.shape[0]
+        unconfirmed = np.zeros(n_c, dtype=bool)
+        if len(t):
+            # ambiguous shape (e.g. two bodies merged) next to a track: conservative
+            gap = np.hypot(z[:, None, 0] - t.x[None, :, 0], z[:, None, 1] - t.x[None, :, 1])
+            unconfirmed = (row_of < 0) & ~usable & (gap.min(axis=1)
+                                                    <= p.gate_max_m + p.body_radius_max)
+        tracked = row_of >= 0
+        rows = np.where(tracked, row_of, 0)
+        if len(t):
+            vel = t.x[rows, 2:]
+            speed = np.hypot(vel[:, 0], vel[:, 1])
+            u = vel / np.where(speed > 0.0, speed, 1.0)[:, None]
+            speed_std = np.sqrt(np.maximum(np.einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
+                                           0.0))
+            confirmed = tracked & t.confirmed[rows]
+            untrusted = tracked & (~confirmed | (speed > p.max_speed_mps))
+            moving = confirmed & ~untrusted & (speed >= p.static_speed_mps)
+            unconfirmed |= untrusted
+            ids = np.where(tracked, t.ids[rows], -1)
+        else:
+            vel = np.zeros((n_c, 2))
+            speed_std = np.zeros(n_c)
+            moving = np.zeros(n_c, dtype=bool)
+            ids = np.full(n_c, -1, dtype=np.int64)
+        g, beams = runs.groups, runs.order
+        out.track_id[beams] = ids[g]
+        out.unconfirmed[beams] = unconfirmed[g]
+        out.moving[beams] = moving[g]
+        out.velocities[beams] = np.where(moving[:, None], vel @ rot, 0.0)[g]  # R^T v
+        out.speed_std[beams] = np.where(moving, speed_std, 0.0)[g]
         return out
+
+
+def _half_widths(angles: np.ndarray, runs: Runs) -> np.ndarray:
+    """Half the angular width (C,) rad of every run, counting half a beam spacing beyond
+    each edge beam (the silhouette edge lies between the edge beam and the next)."""
+    span = np.abs(np.pi - np.mod(np.pi - (angles[runs.last] - angles[runs.first]), 2.0 * np.pi))
+    step = span / np.maximum(runs.sizes - 1, 1)
+    return 0.5 * (span + step)

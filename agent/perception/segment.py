@@ -16,8 +16,8 @@ import numpy as np
 
 from agent.perception.params import PerceptionParams
 
-__all__ = ["Candidates", "body_candidates", "break_threshold", "cluster_labels", "cluster_members",
-           "is_full_turn", "locally_straight", "structure_mask"]
+__all__ = ["Candidates", "Runs", "body_candidates", "break_threshold", "clusters",
+           "is_full_turn", "locally_straight", "runs_of", "structure_mask"]
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -54,51 +54,98 @@ def break_threshold(rho: np.ndarray, dphi: np.ndarray, params: PerceptionParams)
     return np.maximum(adaptive + 3.0 * params.range_noise_std, params.break_min_m)
 
 
-def cluster_labels(ranges: np.ndarray, angles: np.ndarray, range_min: float,
-                   range_max: float, params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
-    """Cluster id per beam (B,) int (-1: not clustered) and the good-return mask (B,) bool.
+@dataclass(frozen=True)
+class Runs:
+    """Runs of consecutive beams, circular on a full turn.
 
-    ranges (B,) m REP-117, angles (B,) rad. Cluster ids are 0..C-1 in order of their
-    first beam; a cluster across the seam of a full turn keeps the id of its tail.
+    order (K,) beam indices, run after run, each run in scan order (a run across the
+    seam of a full turn continues from the last beam to the first); starts (R,) offset
+    of every run in order; sizes (R,) beams per run (>= 1).
+    """
+
+    order: np.ndarray
+    starts: np.ndarray
+    sizes: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.sizes.shape[0])
+
+    @property
+    def first(self) -> np.ndarray:
+        """(R,) first beam of every run."""
+        return self.order[self.starts]
+
+    @property
+    def last(self) -> np.ndarray:
+        """(R,) last beam of every run."""
+        return self.order[self.starts + self.sizes - 1]
+
+    @property
+    def groups(self) -> np.ndarray:
+        """(K,) run index of every entry of order."""
+        return np.repeat(np.arange(len(self)), self.sizes)
+
+    def split(self) -> list[np.ndarray]:
+        """Beam indices of every run."""
+        return np.split(self.order, self.starts[1:]) if len(self) else []
+
+    def labels(self, n: int) -> np.ndarray:
+        """(n,) run index of every beam, -1 outside every run."""
+        out = np.full(n, -1, dtype=np.int64)
+        out[self.order] = self.groups
+        return out
+
+    def select(self, keep: np.ndarray) -> Runs:
+        """The runs where keep (R,) is true."""
+        sizes = self.sizes[keep]
+        order = self.order[np.repeat(keep, self.sizes)]
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        return Runs(order, starts, sizes)
+
+
+def runs_of(inside: np.ndarray, cont: np.ndarray) -> Runs:
+    """Maximal runs of beams where inside (B,) holds; cont (B,) bool says beam i continues
+    the run of beam i - 1 (cont[0]: of beam B - 1, for a full turn; caller sets it False
+    otherwise). Beams inside with cont False start a run."""
+    n = inside.shape[0]
+    start = inside & ~cont
+    s = np.flatnonzero(start)
+    if s.size == 0:
+        if n and inside.all():  # a closed ring without a single break
+            return Runs(np.arange(n), np.zeros(1, np.int64), np.array([n]))
+        return Runs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    # rotate to the first start: a run across the seam becomes contiguous at the end
+    idx = np.concatenate([np.arange(s[0], n), np.arange(0, s[0])])
+    order = idx[inside[idx]]
+    starts = np.flatnonzero(start[order])
+    sizes = np.diff(np.append(starts, order.shape[0]))
+    return Runs(order, starts, sizes)
+
+
+def clusters(ranges: np.ndarray, angles: np.ndarray, range_min: float, range_max: float,
+             params: PerceptionParams) -> tuple[Runs, np.ndarray, np.ndarray, bool]:
+    """Clusters of one scan: (runs, good (B,) bool, link (B,) bool, full_turn).
+
+    ranges (B,) m REP-117, angles (B,) rad. good: returns within [range_min, range_max];
+    link[i]: beam i joins beam i - 1 (both good, range jump within
+    :func:`break_threshold`; link[0] joins the last beam, on a full turn only).
     """
     r = np.asarray(ranges, dtype=np.float64)
     n = r.shape[0]
     with np.errstate(invalid="ignore"):
         good = np.isfinite(r) & (r >= range_min) & (r <= range_max)
     if n == 0:
-        return np.zeros(0, dtype=np.int64), good
+        return runs_of(good, good), good, good.copy(), False
     rg = np.where(good, r, 0.0)
-    nxt = np.concatenate([rg[1:], rg[:1]])
-    dphi = np.abs(_wrap(np.concatenate([angles[1:], angles[:1]]) - angles))
-    thr = break_threshold(np.minimum(rg, nxt), dphi, params)
-    link = good & np.concatenate([good[1:], good[:1]]) & (np.abs(nxt - rg) <= thr)
-    if not _full_turn(dphi):
-        link[-1] = False
-    if n == 1:
-        link[:] = False
-    start = good & ~np.concatenate([link[-1:], link[:-1]])
-    if not start.any():
-        return np.where(good, 0, -1).astype(np.int64), good
-    ids = np.cumsum(start) - 1
-    first = int(np.argmax(start))
-    ids[:first] = ids[-1]  # beams before the first start are the seam-crossing tail
-    return np.where(good, ids, -1).astype(np.int64), good
-
-
-def cluster_members(labels: np.ndarray) -> list[np.ndarray]:
-    """Beam indices of every cluster, in scan order along the cluster (seam handled)."""
-    n = labels.shape[0]
-    count = int(labels.max()) + 1 if n and labels.max() >= 0 else 0
-    sizes = np.bincount(labels[labels >= 0], minlength=count)
-    prev = np.concatenate([labels[-1:], labels[:-1]])
-    starts = np.flatnonzero((labels >= 0) & (prev != labels))
-    out: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * count
-    if starts.size == 0 and count == 1:  # a ring with no break at all
-        return [np.arange(n)]
-    for s in starts.tolist():
-        c = int(labels[s])
-        out[c] = (s + np.arange(sizes[c])) % n
-    return out
+    prev = np.concatenate([rg[-1:], rg[:-1]])
+    a = np.asarray(angles, dtype=np.float64)
+    dphi = np.abs(_wrap(a - np.concatenate([a[-1:], a[:-1]])))  # dphi[0] closes the circle
+    full = _full_turn(np.concatenate([dphi[1:], dphi[:1]]))
+    thr = break_threshold(np.minimum(rg, prev), dphi, params)
+    link = good & np.concatenate([good[-1:], good[:-1]]) & (np.abs(rg - prev) <= thr)
+    if not full or n == 1:
+        link[0] = False
+    return runs_of(good, link), good, link, full
 
 
 def _iepf_leaves(pts: np.ndarray, tol: float, n_min: int, l_min2: float) -> list[tuple[int, int]]:
@@ -153,45 +200,38 @@ def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
     return ok | _shift(ok, 1) | _shift(ok, -1) | _shift(ok, 2) | _shift(ok, -2)
 
 
-def structure_mask(points: np.ndarray, good: np.ndarray, labels: np.ndarray,
-                   members: list[np.ndarray], full_turn: bool, beam_spacing: float,
+def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndarray,
+                   full_turn: bool, beam_spacing: float,
                    params: PerceptionParams) -> tuple[np.ndarray, np.ndarray]:
     """(B,) bool beams on walls (static structure), and (B,) bool beams that lie on the
     infinite line of a wall (within line_tol_m; a superset, see :func:`body_candidates`).
 
-    points (B, 2) m in the sensor frame; good (B,) clustered returns; labels and
-    members from :func:`cluster_labels` / :func:`cluster_members`. A wall is a straight
-    run (within line_tol_m, by iterative end-point fit) of at least line_min_beams
-    beams and line_min_length_m. Other good beams on the line of a wall (within
-    line_tol_m) join it when they continue it (within line_min_length_m plus four beam
-    steps along the wall of its ends: corners, wall ends cut by a break) or when the
-    beam grazes the line at less than 1.5 break_lambda (the far part of a wall seen
+    points (B, 2) m in the sensor frame; good, cl, link from :func:`clusters`. A wall
+    is a straight run (within line_tol_m, by iterative end-point fit) of at least
+    line_min_beams beams and line_min_length_m. Other good beams on the line of a wall
+    (within line_tol_m) join it when they continue it (within line_min_length_m plus four
+    beam steps along the wall of its ends: corners, wall ends cut by a break) or when
+    the beam grazes the line at less than 1.5 break_lambda (the far part of a wall seen
     edge-on breaks into pieces). beam_spacing (rad) is the mean angle between beams.
     """
-    mask = np.zeros(points.shape[0], dtype=bool)
+    n = points.shape[0]
+    mask = np.zeros(n, dtype=bool)
     n_min, l_min2, tol = params.line_min_beams, params.line_min_length_m ** 2, params.line_tol_m
-    straight = locally_straight(points, labels, tol, full_turn)
+    straight = locally_straight(points, cl.labels(n), tol, full_turn)
+    st = runs_of(straight, link & straight & np.concatenate([straight[-1:], straight[:-1]]))
+    long_enough = st.sizes >= n_min
+    if long_enough.any():
+        # bounding box, not chord: a run around the robot can end next to where it began
+        q = points[st.order]
+        box = (np.maximum.reduceat(q, st.starts) - np.minimum.reduceat(q, st.starts))
+        long_enough &= (box * box).sum(axis=1) >= l_min2
     lines: list[int] = []
-    for idx in members:
-        if idx.shape[0] < n_min:
-            continue
-        # a cluster smaller than a wall could be holds no wall (most bodies stop here)
-        box = points[idx].max(axis=0) - points[idx].min(axis=0)
-        if float(box @ box) < l_min2:
-            continue
-        flags = straight[idx]
-        if not flags.any():
-            continue
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(np.int8), [0]])))
-        for s0, s1 in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
-            if s1 - s0 < n_min:
-                continue
-            run = idx[s0:s1]
-            pts = points[run]
-            for a, b in _iepf_leaves(pts, tol, n_min, l_min2):
-                mask[run[a:b + 1]] = True
-                lines.append(run[a])
-                lines.append(run[b])
+    for k in np.flatnonzero(long_enough).tolist():
+        run = st.order[st.starts[k]:st.starts[k] + st.sizes[k]]
+        for a, b in _iepf_leaves(points[run], tol, n_min, l_min2):
+            mask[run[a:b + 1]] = True
+            lines.append(run[a])
+            lines.append(run[b])
     rest = np.flatnonzero(good & ~mask)
     on_line = mask.copy()
     if not lines or rest.size == 0:
@@ -222,16 +262,20 @@ def structure_mask(points: np.ndarray, good: np.ndarray, labels: np.ndarray,
 class Candidates:
     """Body candidates: runs of clustered, non-structure beams.
 
-    beams: list of (k,) beam indices in scan order; occluded (C, 2) bool: whether the
-    first / last edge may be hidden (the neighbouring beam is closer, invalid,
-    too-close or outside a partial field of view), so the visible arc may be partial.
+    runs: the candidates' beams; occluded (C, 2) bool: whether the first / last edge may
+    be hidden (the neighbouring beam is closer, invalid, too-close or outside a partial
+    field of view), so the visible arc may be partial.
     """
 
-    beams: list[np.ndarray]
+    runs: Runs
     occluded: np.ndarray
 
+    @property
+    def beams(self) -> list[np.ndarray]:
+        return self.runs.split()
 
-def body_candidates(ranges: np.ndarray, labels: np.ndarray, members: list[np.ndarray],
+
+def body_candidates(ranges: np.ndarray, good: np.ndarray, link: np.ndarray,
                     structure: np.ndarray, on_line: np.ndarray, full_turn: bool,
                     range_max: float, params: PerceptionParams) -> Candidates:
     """Split every cluster into runs of non-structure beams and flag their edges.
@@ -242,26 +286,18 @@ def body_candidates(ranges: np.ndarray, labels: np.ndarray, members: list[np.nda
     """
     n = ranges.shape[0]
     r = np.asarray(ranges, dtype=np.float64)
-    runs: list[np.ndarray] = []
-    for idx in members:
-        free = ~structure[idx]
-        if not free.any():
-            continue
-        if free.all():
-            pieces = [idx]
-        else:
-            edges = np.flatnonzero(np.diff(np.concatenate([[0], free.astype(np.int8), [0]])))
-            pieces = [idx[a:b] for a, b in zip(edges[0::2], edges[1::2], strict=True)]
-        runs.extend(run for run in pieces if not on_line[run].all())
-    occluded = np.ones((len(runs), 2), dtype=bool)
-    gap = params.break_min_m
-    for k, run in enumerate(runs):
-        for side, (edge, nb) in enumerate(((run[0], run[0] - 1), (run[-1], run[-1] + 1))):
-            if not full_turn and (nb < 0 or nb >= n):
-                continue  # edge of a partial field of view: unknown beyond
-            nb %= n
-            rn = r[nb]
-            # clear silhouette: nothing in front of the edge (no return, or farther)
-            if rn == np.inf or (np.isfinite(rn) and (rn > range_max or rn > r[edge] + gap)):
-                occluded[k, side] = False
-    return Candidates(beams=runs, occluded=occluded)
+    free = good & ~structure
+    runs = runs_of(free, link & free & np.concatenate([free[-1:], free[:-1]]))
+    if len(runs):
+        runs = runs.select(~np.logical_and.reduceat(on_line[runs.order], runs.starts))
+    edges = np.stack([runs.first, runs.last], axis=1)  # (C, 2)
+    nb = edges + np.array([-1, 1])
+    outside = (nb < 0) | (nb >= n)
+    rn = r[nb % n] if n else np.zeros_like(edges, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        # clear silhouette: nothing in front of the edge (no return, or farther)
+        clear = (rn == np.inf) | (np.isfinite(rn) & ((rn > range_max)
+                                                      | (rn > r[edges] + params.break_min_m)))
+    if not full_turn:
+        clear &= ~outside  # edge of a partial field of view: unknown beyond
+    return Candidates(runs=runs, occluded=~clear)

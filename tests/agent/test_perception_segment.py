@@ -10,13 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.perception.params import PerceptionParams
-from agent.perception.segment import (
-    body_candidates,
-    cluster_labels,
-    cluster_members,
-    is_full_turn,
-    structure_mask,
-)
+from agent.perception.segment import body_candidates, clusters, is_full_turn, structure_mask
 
 P = PerceptionParams()
 B = 360
@@ -74,33 +68,34 @@ def test_clusters_match_plain_reference(values: list[float], full: bool) -> None
     span = 2 * math.pi if full else math.radians(120)
     angles = -math.pi + (span / n if full else span / (n - 1)) * np.arange(n)
     assert is_full_turn(angles) == full
-    labels, good = cluster_labels(ranges, angles, RMIN, RMAX, P)
-    got = sorted(({i for i in range(n) if labels[i] == c} for c in set(labels.tolist()) - {-1}),
-                 key=min)
+    runs, good, _, is_full = clusters(ranges, angles, RMIN, RMAX, P)
+    assert is_full == full
+    got = sorted((set(b.tolist()) for b in runs.split()), key=min)
     assert got == reference_partition(ranges, angles, full)
+    # every run is in scan order (across the seam on a full turn)
+    for b in runs.split():
+        assert np.all(np.diff(b) % n == 1)
     # no-return, too-close and NaN beams never join a cluster
     bad = ~np.isfinite(ranges) | (ranges < RMIN) | (ranges > RMAX)
-    assert np.all(labels[bad] == -1)
+    assert np.all(runs.labels(n)[bad] == -1)
     assert np.array_equal(good, ~bad)
 
 
 def test_members_follow_the_seam() -> None:
     ranges = np.full(B, np.inf)
     ranges[[357, 358, 359, 0, 1, 2]] = 2.0  # a body straddling the seam at +-pi
-    labels, _ = cluster_labels(ranges, ANGLES, RMIN, RMAX, P)
-    members = cluster_members(labels)
-    assert len(members) == 1
-    assert members[0].tolist() == [357, 358, 359, 0, 1, 2]
+    runs, _, _, _ = clusters(ranges, ANGLES, RMIN, RMAX, P)
+    assert [b.tolist() for b in runs.split()] == [[357, 358, 359, 0, 1, 2]]
 
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5), st.floats(-math.pi, math.pi))
 def test_room_walls_are_structure(x: float, y: float, yaw: float) -> None:
     ranges = ray_cast(np.array([x, y]), yaw, ANGLES, [], WALLS, RMAX)
-    labels, good = cluster_labels(ranges, ANGLES, RMIN, RMAX, P)
+    runs, good, link, _ = clusters(ranges, ANGLES, RMIN, RMAX, P)
     pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
-    mask, _ = structure_mask(pts, good, labels, cluster_members(labels), True, 2 * math.pi / B, P)
+    mask, _ = structure_mask(pts, good, runs, link, True, 2 * math.pi / B, P)
     assert mask[good].all()
 
 
@@ -121,10 +116,10 @@ def test_bodies_are_never_walls(dist: float, bearing: float, radius: float, nois
     on_disc = ray_cast(np.zeros(2), 0.0, ANGLES, [c], [], RMAX)
     with np.errstate(invalid="ignore"):
         hits = np.isfinite(on_disc) & (np.abs(on_disc - ranges) < 0.05)
-    labels, good = cluster_labels(ranges, ANGLES, RMIN, RMAX, P)
+    runs, good, link, _ = clusters(ranges, ANGLES, RMIN, RMAX, P)
     pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
-    mask, _ = structure_mask(pts, good, labels, cluster_members(labels), True, 2 * math.pi / B, P)
+    mask, _ = structure_mask(pts, good, runs, link, True, 2 * math.pi / B, P)
     # the disc's own silhouette, excluding the beams where it meets the wall behind it
     core = hits & np.roll(hits, 1) & np.roll(hits, -1)
     assert not mask[core].any()
@@ -134,12 +129,11 @@ def test_occluded_edge_is_flagged() -> None:
     front = (2.0, 0.15, 0.2)
     back = (3.5, -0.1, 0.25)  # partly hidden behind front, visible on its right side
     ranges = ray_cast(np.zeros(2), 0.0, ANGLES, [front, back], [], RMAX)
-    labels, good = cluster_labels(ranges, ANGLES, RMIN, RMAX, P)
-    members = cluster_members(labels)
+    runs, good, link, _ = clusters(ranges, ANGLES, RMIN, RMAX, P)
     pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
-    mask, _ = structure_mask(pts, good, labels, members, True, 2 * math.pi / B, P)
-    cands = body_candidates(ranges, labels, members, mask, mask, True, RMAX, P)
+    mask, _ = structure_mask(pts, good, runs, link, True, 2 * math.pi / B, P)
+    cands = body_candidates(ranges, good, link, mask, mask, True, RMAX, P)
     assert len(cands.beams) == 2
     near = [float(np.min(ranges[b])) for b in cands.beams]
     i_front, i_back = int(np.argmin(near)), int(np.argmax(near))
@@ -152,8 +146,8 @@ def test_partial_field_of_view_edges_are_unknown() -> None:
     angles = np.linspace(-1.0, 1.0, 101)
     ranges = np.full(101, np.inf)
     ranges[:4] = 2.0  # cut by the edge of the field of view
-    labels, _ = cluster_labels(ranges, angles, RMIN, RMAX, P)
-    members = cluster_members(labels)
+    _, good, link, full = clusters(ranges, angles, RMIN, RMAX, P)
+    assert not full
     none = np.zeros(101, bool)
-    cands = body_candidates(ranges, labels, members, none, none, False, RMAX, P)
+    cands = body_candidates(ranges, good, link, none, none, False, RMAX, P)
     assert cands.occluded.tolist() == [[True, False]]
