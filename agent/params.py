@@ -16,6 +16,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from agent.errors import InvalidParamsError
+from agent.perception.params import PerceptionParams
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -67,12 +68,19 @@ class NavigatorParams(BaseModel):
     velocity_mode: VelocityMode = "exact"
     v_max_obstacle: float = Field(1.5, ge=0.0, allow_inf_nan=False)
     max_invalid_fraction: float = Field(0.5, ge=0.0, lt=1.0, allow_inf_nan=False)
+    # Right-of-way rule: when the goal ray is blocked closer than yield_distance_m, aim
+    # yield_angle_deg to the right of the goal (0 disables it). 45 deg / 0.6 m resolved
+    # every circle swap and crossing in the ready scenarios (deploy/offline.py sweeps);
+    # without it swap8 and swap16 jam at the centre.
+    yield_angle_deg: float = Field(45.0, ge=0.0, lt=90.0, allow_inf_nan=False)
+    yield_distance_m: float = Field(0.6, gt=0.0, allow_inf_nan=False)
     stall_time_s: float = Field(4.0, gt=0.0, allow_inf_nan=False)
     stall_progress_m: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     goal_tolerance: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     pose_timeout_s: float = Field(0.25, gt=0.0, allow_inf_nan=False)
     scan_timeout_s: float = Field(0.6, gt=0.0, allow_inf_nan=False)
     goal_required: bool = True
+    perception: PerceptionParams = PerceptionParams()
 
     @model_validator(mode="after")
     def _check_consistency(self) -> NavigatorParams:

@@ -7,7 +7,7 @@ and when). Everything is in the scan frame at the scan's stamp.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -15,7 +15,7 @@ from agent.constraints import compute_D
 from agent.controller import choose_reverse
 from agent.errors import InvalidGoalError
 from agent.params import NavigatorParams
-from agent.scan import ScanInput, measurement_points
+from agent.scan import MeasurementSet, ScanInput, measurement_points
 from agent.waypoint import closest_on_rays, side_step
 
 __all__ = ["STATUSES", "PlanResult", "Planner", "validate_goal"]
@@ -63,6 +63,43 @@ def validate_goal(goal: np.ndarray) -> np.ndarray:
     return g
 
 
+#: where (m beyond r_body) the margin-free retry puts a reading below range_min
+_BLIND_ZONE_GAP_M = 0.005
+#: clearance (m) the margin-free retry still keeps: D is a supremum, so r_body alone
+#: would let the robot end exactly on the obstacle's surface
+_RELAXED_GAP_M = 0.002
+#: half-width (rad) of the sector ahead in which a moving body triggers the yield rule
+_YIELD_SECTOR = math.pi / 3
+
+
+def _mover_ahead(ms: MeasurementSet, bearing: float, distance: float) -> bool:
+    """A point of a tracked body (moving or not) within ``distance`` near the goal bearing.
+
+    Static structure never triggers the yield rule: going round it is the greedy
+    rule's and the stall fallback's job, and yielding to a wall can pin a robot.
+    """
+    movers = ms.moving | ms.unconfirmed
+    if ms.bodies is not None:
+        movers = movers | ms.bodies
+    if not movers.any():
+        return False
+    pts = ms.points[movers]
+    near = np.hypot(pts[:, 0], pts[:, 1]) <= distance
+    rel = np.arctan2(pts[:, 1], pts[:, 0]) - bearing
+    rel = np.pi - np.mod(np.pi - rel, 2.0 * np.pi)
+    return bool(np.any(near & (np.abs(rel) <= _YIELD_SECTOR)))
+
+
+def _blind_zone_pulled_in(ms: MeasurementSet, range_min: float, r_body: float) -> MeasurementSet:
+    """Points read at range_min or closer moved in to ``r_body + gap`` along their beam."""
+    norms = np.hypot(ms.points[:, 0], ms.points[:, 1])
+    blind = norms <= range_min * (1.0 + 1e-9)
+    if not blind.any():
+        return ms
+    scale = np.where(blind, (r_body + _BLIND_ZONE_GAP_M) / np.maximum(norms, 1e-12), 1.0)
+    return replace(ms, points=ms.points * scale[:, None])
+
+
 class Planner:
     """Computes D and W per scan; remembers only the stall detector's progress."""
 
@@ -89,18 +126,22 @@ class Planner:
         directions = np.append(scan.angles(), bearing)
         goal_idx = directions.shape[0] - 1
 
-        def d_for(radius: float) -> np.ndarray:
+        def d_for(points: MeasurementSet, radius: float) -> np.ndarray:
             return compute_D(
-                ms, directions, radius, p.horizon, p.velocity_mode, p.v_max_obstacle, p.range_max
+                points, directions, radius, p.horizon, p.velocity_mode, p.v_max_obstacle,
+                p.range_max,
             )
 
         status = "ok"
         # Never plan an obstacle into the LiDAR's blind zone: a reading below range_min
         # is only known to be "at range_min or closer", so once inside it the robot
-        # would creep on an optimistic range. The margin-free retry still uses r_body.
-        D = d_for(max(p.r_inflated, p.range_min))
+        # would creep on an optimistic range.
+        D = d_for(ms, max(p.r_inflated, p.range_min))
         if not D.max() > 0.0:
-            D = d_for(p.r_body)
+            # The margin-free retry lets a crowded robot move away, never closer: a
+            # too-close point is put where it may really be, just outside the body.
+            D = d_for(_blind_zone_pulled_in(ms, p.range_min, p.r_body),
+                      p.r_body + _RELAXED_GAP_M)
             status = "margin_relaxed"
         if not D.max() > 0.0:
             self._stall_since = None
@@ -112,8 +153,17 @@ class Planner:
             waypoint, dist = g.copy(), 0.0
             status = "latched" if status == "ok" else status
         else:
-            n, s, dist = closest_on_rays(directions, D, g)
+            aim = g
+            if (p.yield_angle_deg > 0.0 and D[goal_idx] < min(goal_norm, p.yield_distance_m)
+                    and _mover_ahead(ms, bearing, p.yield_distance_m + p.r_inflated)):
+                # Blocked close ahead: aim a little to the right of the goal. Every robot
+                # doing so on its own turns a face-to-face jam into a roundabout.
+                c, s_ = math.cos(-math.radians(p.yield_angle_deg)), math.sin(
+                    -math.radians(p.yield_angle_deg))
+                aim = np.array([c * g[0] - s_ * g[1], s_ * g[0] + c * g[1]])
+            n, s, _ = closest_on_rays(directions, D, aim)
             waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
+            dist = float(math.hypot(g[0] - waypoint[0], g[1] - waypoint[1]))
 
         if self._stalled(dist, stamp):
             step = side_step(directions, D, bearing, _SIDE_STEP_M)

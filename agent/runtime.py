@@ -25,6 +25,7 @@ from schemas.messages import AgentStatus, EStop, Goal, LaserScan, PlanInfo, Pose
 from .errors import InvalidGoalError, InvalidScanError
 from .navigator import Navigator
 from .params import NavigatorParams
+from .perception.pipeline import Perception
 from .planner import PlanResult
 from .pose_buffer import PoseBuffer
 from .scan import ScanInput
@@ -57,6 +58,8 @@ class AgentRuntime:
         self.params = params
         self._clock = clock
         self.navigator = Navigator(params)
+        self.perception = Perception(params.perception) if params.perception.enabled else None
+        self._n_moving = 0
         self.poses = PoseBuffer()
         self.rejected: Counter[str] = Counter()
         self.stats = RuntimeStats()
@@ -149,12 +152,22 @@ class AgentRuntime:
 
     def _plan(self, scan: LaserScan, pose: np.ndarray, arrived_wall: float) -> PlanInfo:
         """Every consumed scan is answered with a PlanInfo (lockstep waits for it)."""
-        if self.goal is None or self.estopped:
-            return self._holding_info(scan.stamp, pose)
+        started = self._clock()
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         scan_input = ScanInput(ranges=ranges, angle_min=scan.angle_min,
                                angle_increment=scan.angle_increment)
-        started = self._clock()
+        if self.perception is not None:
+            # Tracks must follow every scan, with or without a goal.
+            motion = self.perception.update(ranges, scan_input.angles(), pose, scan.stamp,
+                                            scan.range_min, scan.range_max)
+            scan_input = ScanInput(ranges=ranges, angle_min=scan.angle_min,
+                                   angle_increment=scan.angle_increment,
+                                   velocities=motion.velocities, moving=motion.moving,
+                                   unconfirmed=motion.unconfirmed,
+                                   bodies=motion.track_id >= 0)
+            self._n_moving = int(np.count_nonzero(motion.moving))
+        if self.goal is None or self.estopped:
+            return self._holding_info(scan.stamp, pose)
         try:
             result = self.navigator.on_scan(scan_input, pose, scan.stamp)
         except InvalidScanError:
@@ -195,7 +208,7 @@ class AgentRuntime:
             pose_yaw=float(pose[2]), waypoint_x=wx, waypoint_y=wy,
             radius=float(result.radius), mode=result.mode, status=result.status,
             directions=result.directions.astype(np.float32),
-            D=result.D.astype(np.float32), compute_ms=compute_ms,
+            D=result.D.astype(np.float32), compute_ms=compute_ms, n_moving=self._n_moving,
         )
 
     # -- control --------------------------------------------------------------------

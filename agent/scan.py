@@ -30,7 +30,8 @@ class ScanInput:
     ranges (B,) m with REP-117 values; velocities (B, 2) m/s over ground of the
     body each beam hit (None: all static); moving (B,) bool marks points on moving
     bodies (default ``|v| > 0``); unconfirmed (B,) bool marks points of tracks whose
-    velocity is not trusted yet (always handled with the worst-case rule).
+    velocity is not trusted yet (always handled with the worst-case rule); bodies (B,) bool
+    marks points on compact tracked bodies, moving or not (not walls or structure).
     """
 
     ranges: np.ndarray
@@ -39,6 +40,7 @@ class ScanInput:
     velocities: np.ndarray | None = None
     moving: np.ndarray | None = None
     unconfirmed: np.ndarray | None = None
+    bodies: np.ndarray | None = None
 
     def angles(self) -> np.ndarray:
         """Beam angles (B,) rad in the scan frame, wrapped to (-pi, pi]."""
@@ -52,13 +54,15 @@ class MeasurementSet:
     """Measurement tuples (rho_m, theta_m, v_m) as Cartesian points in the scan frame.
 
     points (M, 2) m; velocities (M, 2) m/s over ground; moving (M,) bool;
-    unconfirmed (M,) bool. Sensing-limit points are static with zero velocity.
+    unconfirmed (M,) bool; bodies (M,) bool. Sensing-limit points are static with zero
+    velocity.
     """
 
     points: np.ndarray
     velocities: np.ndarray
     moving: np.ndarray
     unconfirmed: np.ndarray
+    bodies: np.ndarray | None = None
 
 
 def _beam_flags(name: str, value: np.ndarray | None, n: int) -> np.ndarray | None:
@@ -100,6 +104,9 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
     unconfirmed = _beam_flags("unconfirmed", scan.unconfirmed, n)
     if unconfirmed is None:
         unconfirmed = np.zeros(n, dtype=bool)
+    bodies = _beam_flags("bodies", scan.bodies, n)
+    if bodies is None:
+        bodies = np.zeros(n, dtype=bool)
 
     invalid = np.isnan(ranges) | (np.isfinite(ranges) & (ranges < 0.0))
     n_invalid = int(np.count_nonzero(invalid))
@@ -115,6 +122,7 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
     # sensing-limit points are where sensing ended, not bodies: static
     moving = moving & ~no_return
     unconfirmed = unconfirmed & ~no_return
+    bodies = bodies & ~no_return
     vel = np.where(moving[:, None], vel, 0.0)
 
     theta = scan.angles()
@@ -124,4 +132,5 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         velocities=vel[valid],
         moving=moving[valid],
         unconfirmed=unconfirmed[valid],
+        bodies=bodies[valid],
     )

@@ -266,11 +266,17 @@ class SimNode:
                 return "timeout"
             self.step(stop)
             if not self.lockstep:
-                lag = start_wall + self.world.t - time.monotonic()
-                if lag > 0:
-                    self.inbox.wait(lag)
-                    self._apply(self.inbox.drain(), None)
+                self._pace(start_wall + self.world.t, stop)
         return "stopped"
+
+    def _pace(self, due_wall: float, stop: threading.Event) -> None:
+        """Real time: apply commands as they come until the wall clock reaches ``due_wall``."""
+        while not stop.is_set():
+            lag = due_wall - time.monotonic()
+            if lag <= 0:
+                return
+            if self.inbox.wait(lag):
+                self._apply(self.inbox.drain(), None)
 
     def finish(self, reason: str) -> dict:
         self._publish_state()
