@@ -77,13 +77,16 @@ def point_segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarr
     """
     p = _as_points(points)
     s = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
-    a = s[None, :, 0:2]
-    e = s[None, :, 2:4] - s[None, :, 0:2]
-    rel = p[:, None, :] - a
+    ex, ey = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]  # (S,)
+    rx = p[:, None, 0] - s[None, :, 0]  # (K, S) point from the segment start
+    ry = p[:, None, 1] - s[None, :, 1]
     # projection parameter clamped to the segment; length > 0 guaranteed by make_static_map
-    u = np.clip(np.sum(rel * e, axis=-1) / np.sum(e * e, axis=-1), 0.0, 1.0)
-    foot = a + u[..., None] * e
-    return np.hypot(p[:, None, 0] - foot[..., 0], p[:, None, 1] - foot[..., 1])
+    u = (rx * ex + ry * ey) / (ex * ex + ey * ey)
+    np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)  # np.clip, without its overhead
+    rx -= u * ex
+    ry -= u * ey
+    # sqrt of squares, not hypot: several times faster and exact to an ulp at map scales
+    return np.sqrt(rx * rx + ry * ry)
 
 
 def disc_clearance_to_map(positions: np.ndarray, radii: np.ndarray, smap: StaticMap) -> np.ndarray:
@@ -99,8 +102,9 @@ def disc_clearance_to_map(positions: np.ndarray, radii: np.ndarray, smap: Static
     best = np.full(p.shape[0], np.inf)
     if smap.circles.shape[0]:
         c = smap.circles
-        d = np.hypot(p[:, None, 0] - c[None, :, 0], p[:, None, 1] - c[None, :, 1]) - c[None, :, 2]
-        best = np.minimum(best, d.min(axis=1))
+        dx = p[:, None, 0] - c[None, :, 0]
+        dy = p[:, None, 1] - c[None, :, 1]
+        best = np.minimum(best, (np.sqrt(dx * dx + dy * dy) - c[None, :, 2]).min(axis=1))
     if smap.segments.shape[0]:
         best = np.minimum(best, point_segment_distance(p, smap.segments).min(axis=1))
     return best - r

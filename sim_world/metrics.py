@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,8 +30,14 @@ def pairwise_clearance(positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
         raise InvalidInputError(
             f"positions (K, 2) and radii (K,) expected, got {p.shape}, {r.shape}"
         )
-    d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
-    out = d - (r[:, None] + r[None, :])  # grouped so that out is exactly symmetric
+    dx = p[:, None, 0] - p[None, :, 0]
+    dy = p[:, None, 1] - p[None, :, 1]
+    # sqrt of squares, not hypot (several times faster); squares keep it exactly symmetric
+    dx *= dx
+    dy *= dy
+    dx += dy
+    out = np.sqrt(dx, out=dx)
+    out -= r[:, None] + r[None, :]  # grouped so that out is exactly symmetric
     np.fill_diagonal(out, np.inf)
     return out
 
@@ -46,24 +52,34 @@ class CollisionEvent:
     relative_speed: float
 
 
-@dataclass
-class _RobotTrack:
-    goal: np.ndarray | None
-    tolerance: float
-    last: np.ndarray | None = None  # last position seen (m)
-    path_length: float = 0.0
-    samples: list[np.ndarray] = field(default_factory=list)  # last two curvature samples
-    curv_weighted: float = 0.0  # sum of kappa * arc length it stands for
-    curv_weight: float = 0.0
-    reached_at: float | None = None
-    min_clearance: float = math.inf
+_Index = np.ndarray | slice  # track rows or body indices; a slice when contiguous
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where the tracked robots are among the bodies of an update (cached per ids, kinds)."""
+
+    key: tuple[tuple[str, ...], tuple[str, ...]]
+    body: _Index  # (J,) positions among the K bodies
+    rows: _Index  # (J,) their track rows
+    tracked: np.ndarray  # (K,) bool
+    count: int
+
+
+def _as_slice(index: np.ndarray) -> _Index:
+    """A contiguous ascending index as a slice (views, not copies); others unchanged."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
 class MetricsAccumulator:
     """Accumulates per-robot metrics over a run; humans only count as obstacles.
 
     Path length and curvature stop accumulating at a robot's first arrival (they describe
-    the path to the goal); clearance and collisions are tracked for the whole run.
+    the path to the goal); clearance and collisions are tracked for the whole run. State is
+    one array row per tracked robot, so an update is whole-fleet numpy work, with Python
+    only for the (rare) contacts.
     """
 
     def __init__(
@@ -80,42 +96,63 @@ class MetricsAccumulator:
             raise InvalidInputError("need one goal and one tolerance per robot id")
         self.scenario_name = scenario_name
         self.seed = seed
-        self._tracks: dict[str, _RobotTrack] = {}
+        self._row: dict[str, int] = {}
+        self._goal = np.empty((0, 2))  # m, NaN: no goal yet
+        self._tol = np.empty(0)  # m
+        self._last = np.full((0, 2), np.nan)  # last position seen (m), NaN: none yet
+        self._path = np.empty(0)  # m
+        self._s0 = np.empty((0, 2))  # older of the last two curvature samples (m), NaN: none
+        self._s1 = np.empty((0, 2))  # newest curvature sample (m), NaN: none
+        self._curv_weighted = np.empty(0)  # sum of kappa * arc length it stands for
+        self._curv_weight = np.empty(0)  # m
+        self._reached_at = np.empty(0)  # s, NaN: not yet
+        self._min_clearance = np.empty(0)  # m
         self._active: set[tuple[str, str]] = set()
         self._events: list[CollisionEvent] = []
+        self._layout_cache: _Layout | None = None
+        self._n_reached = 0  # robots that have arrived
+        self._n_unseen = 0  # robots with no position yet
         for rid, goal, t in zip(robot_ids, g, tol, strict=True):
             self.add_robot(rid, None if np.any(np.isnan(goal)) else (goal[0], goal[1]), float(t))
 
     def add_robot(self, robot_id: str, goal: tuple[float, float] | None, tolerance: float) -> None:
         """Start tracking a robot (a late joiner); ``goal`` None until one is set."""
-        if robot_id in self._tracks:
+        if robot_id in self._row:
             raise InvalidInputError(f"robot {robot_id!r} is already tracked")
-        self._tracks[robot_id] = _RobotTrack(goal=None, tolerance=tolerance)
-        self.set_goal(robot_id, goal, tolerance)
+        g = _checked_goal(goal, tolerance)
+        self._row[robot_id] = len(self._row)
+        self._layout_cache = None
+        self._n_unseen += 1
+        nan2 = np.full((1, 2), np.nan)
+        self._goal = np.vstack([self._goal, g[None, :]])
+        self._tol = np.append(self._tol, tolerance)
+        self._last = np.vstack([self._last, nan2])
+        self._path = np.append(self._path, 0.0)
+        self._s0 = np.vstack([self._s0, nan2])
+        self._s1 = np.vstack([self._s1, nan2])
+        self._curv_weighted = np.append(self._curv_weighted, 0.0)
+        self._curv_weight = np.append(self._curv_weight, 0.0)
+        self._reached_at = np.append(self._reached_at, np.nan)
+        self._min_clearance = np.append(self._min_clearance, math.inf)
 
     def set_goal(self, robot_id: str, goal: tuple[float, float] | None, tolerance: float) -> None:
         """Set or replace a robot's goal; a new goal does not undo an earlier arrival."""
-        track = self._tracks.get(robot_id)
-        if track is None:
+        row = self._row.get(robot_id)
+        if row is None:
             raise UnknownBodyError(f"robot {robot_id!r} is not tracked")
-        if not (math.isfinite(tolerance) and tolerance > 0.0):
-            raise InvalidInputError(f"goal tolerance must be > 0, got {tolerance}")
-        g = None if goal is None else np.asarray(goal, dtype=np.float64).reshape(2)
-        if g is not None and not np.all(np.isfinite(g)):
-            raise InvalidInputError(f"goal must be finite, got {goal!r}")
-        track.goal = g
-        track.tolerance = tolerance
+        self._goal[row] = _checked_goal(goal, tolerance)
+        self._tol[row] = tolerance
 
     @property
     def robot_ids(self) -> list[str]:
-        return list(self._tracks)
+        return list(self._row)
 
     def reached(self, robot_id: str) -> bool:
-        return self._tracks[robot_id].reached_at is not None
+        return not math.isnan(self._reached_at[self._row[robot_id]])
 
     def all_reached(self) -> bool:
         """True when there is at least one robot and every robot has arrived."""
-        return bool(self._tracks) and all(t.reached_at is not None for t in self._tracks.values())
+        return bool(self._row) and not np.isnan(self._reached_at).any()
 
     @property
     def collisions(self) -> list[CollisionEvent]:
@@ -143,48 +180,73 @@ class MetricsAccumulator:
         k = len(ids)
         if p.shape != (k, 2) or v.shape != (k, 2) or r.shape != (k,) or len(kinds) != k:
             raise InvalidInputError("ids, kinds, positions, velocities and radii disagree in size")
-        # only robots get metrics rows; a human sharing a robot's id is still just an obstacle
-        tracked = np.array(
-            [kind == "robot" and i in self._tracks for i, kind in zip(ids, kinds, strict=True)],
-            dtype=bool,
-        )
-        for j in np.flatnonzero(tracked):
-            self._advance_path(t, self._tracks[ids[j]], p[j])
-        if not tracked.any():
+        lay = self._layout(ids, kinds)
+        if lay.count == 0:
             self._active = set()
             return []
+        self._advance_paths(t, lay.rows, p[lay.body])
         pair = pairwise_clearance(p, r)
         static = disc_clearance_to_map(p, r, smap)
-        for j in np.flatnonzero(tracked):
-            track = self._tracks[ids[j]]
-            track.min_clearance = min(track.min_clearance, float(pair[j].min()), float(static[j]))
-        return self._contacts(t, ids, tracked, pair, static, v)
+        mc = self._min_clearance
+        mc[lay.rows] = np.minimum(mc[lay.rows],
+                                  np.minimum(pair[lay.body].min(axis=1), static[lay.body]))
+        return self._contacts(t, ids, lay.tracked, pair, static, v)
 
-    def _advance_path(self, t: float, track: _RobotTrack, pos: np.ndarray) -> None:
-        if track.reached_at is None:
-            if track.last is not None:
-                track.path_length += float(np.hypot(*(pos - track.last)))
-            self._sample_curvature(track, pos)
-            if track.goal is not None and float(np.hypot(*(pos - track.goal))) <= track.tolerance:
-                track.reached_at = t
-        track.last = pos.copy()
+    def _layout(self, ids: Sequence[str], kinds: Sequence[str]) -> _Layout:
+        # only robots get metrics rows; a human sharing a robot's id is still just an obstacle
+        key = (tuple(ids), tuple(kinds))
+        if self._layout_cache is None or self._layout_cache.key != key:
+            rows = np.array([self._row.get(i, -1) if kind == "robot" else -1
+                             for i, kind in zip(ids, kinds, strict=True)], dtype=np.int64)
+            body = np.flatnonzero(rows >= 0)
+            self._layout_cache = _Layout(key, _as_slice(body), _as_slice(rows[body]),
+                                         rows >= 0, body.size)
+        return self._layout_cache
 
-    @staticmethod
-    def _sample_curvature(track: _RobotTrack, pos: np.ndarray) -> None:
-        if track.samples and float(np.hypot(*(pos - track.samples[-1]))) < CURVATURE_SAMPLE_M:
+    def _advance_paths(self, t: float, rows: _Index, pos: np.ndarray) -> None:
+        """Path length, curvature samples and arrival of the robots in ``rows`` (J,) at pos."""
+        if self._n_reached:  # path and curvature stop at the first arrival
+            going = np.isnan(self._reached_at[rows])
+            rows, pos_g = np.arange(self._path.size)[rows][going], pos[going]
+        else:
+            pos_g = pos
+        last = self._last[rows]
+        step = np.hypot(pos_g[:, 0] - last[:, 0], pos_g[:, 1] - last[:, 1])
+        if self._n_unseen:  # no previous position: nothing travelled
+            step[np.isnan(step)] = 0.0
+        self._path[rows] += step  # adding 0.0 keeps the sum bit for bit
+        self._sample_curvature(rows, pos_g)
+        goal = self._goal[rows]
+        there = np.hypot(pos_g[:, 0] - goal[:, 0], pos_g[:, 1] - goal[:, 1]) <= self._tol[rows]
+        if there.any():
+            self._reached_at[np.arange(self._path.size)[rows][there]] = t
+            self._n_reached = int(np.count_nonzero(~np.isnan(self._reached_at)))
+        self._last[rows] = pos_g
+        if self._n_unseen:
+            self._n_unseen = int(np.count_nonzero(np.isnan(self._last[:, 0])))
+
+    def _sample_curvature(self, rows: _Index, pos: np.ndarray) -> None:
+        s1 = self._s1[rows]
+        moved = np.hypot(pos[:, 0] - s1[:, 0], pos[:, 1] - s1[:, 1])
+        take = ~(moved < CURVATURE_SAMPLE_M)  # NaN: no sample yet, take this one
+        if not take.any():
             return
-        track.samples.append(pos.copy())
-        if len(track.samples) < 3:
-            return
-        a, b, c = track.samples[-3:]
-        ab, bc, ac = (float(np.hypot(*x)) for x in (b - a, c - b, c - a))
-        cross = abs(float((b - a)[0] * (c - b)[1] - (b - a)[1] * (c - b)[0]))
+        if not take.all():
+            rows, pos, s1 = np.arange(self._path.size)[rows][take], pos[take], s1[take]
+        s0 = self._s0[rows]
+        ba, cb, ca = s1 - s0, pos - s1, pos - s0  # NaN rows: fewer than two earlier samples
+        ab, bc, ac = (np.hypot(x[:, 0], x[:, 1]) for x in (ba, cb, ca))
+        cross = np.abs(ba[:, 0] * cb[:, 1] - ba[:, 1] * cb[:, 0])
         # Menger curvature 4*area/(|ab||bc||ca|); ac > 0 because ab, bc >= 1 cm unless folded
-        kappa = 2.0 * cross / (ab * bc * ac) if ac > 0.0 else 0.0
+        # back onto the first sample
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = np.where(ac > 0.0, 2.0 * cross / (ab * bc * ac), 0.0)
         weight = 0.5 * (ab + bc)
-        track.curv_weighted += kappa * weight
-        track.curv_weight += weight
-        del track.samples[:-2]
+        full = ~np.isnan(weight)  # three samples: a curvature value (adding 0.0 changes nothing)
+        self._curv_weighted[rows] += np.where(full, kappa * weight, 0.0)
+        self._curv_weight[rows] += np.where(full, weight, 0.0)
+        self._s0[rows] = s1
+        self._s1[rows] = pos
 
     def _contacts(
         self,
@@ -195,20 +257,25 @@ class MetricsAccumulator:
         static: np.ndarray,
         v: np.ndarray,
     ) -> list[CollisionEvent]:
+        hit_static = tracked & (static < 0.0)
+        touching = pair < 0.0
+        if not (hit_static.any() or touching.any()):
+            self._active = set()
+            return []
+        # robot-robot pairs once (i < j); robot-human pairs from the robot's side
+        k = len(ids)
+        lower = np.tril(np.ones((k, k), dtype=bool), -1)
+        touching &= tracked[:, None] & ~(tracked[None, :] & lower)
         now: set[tuple[str, str]] = set()
         new: list[CollisionEvent] = []
-        k = len(ids)
-        for i in np.flatnonzero(tracked):
+        for i in np.flatnonzero(hit_static | touching.any(axis=1)):
             a = ids[i]
-            if static[i] < 0.0:
+            if hit_static[i]:
                 key = (a, STATIC)
                 now.add(key)
                 if key not in self._active:
                     new.append(CollisionEvent(t, a, STATIC, float(np.hypot(*v[i]))))
-            for j in range(k):
-                # robot-robot pairs once (i < j); robot-human pairs from the robot's side
-                if j == i or (tracked[j] and j < i) or pair[i, j] >= 0.0:
-                    continue
+            for j in np.flatnonzero(touching[i]):
                 key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
                 now.add(key)
                 if key not in self._active:
@@ -222,17 +289,19 @@ class MetricsAccumulator:
     def to_dict(self, planner: dict, messages: dict) -> dict:
         """The metrics.json document of DESIGN.md (infinite clearances become None)."""
         robots = {}
-        for rid, tr in self._tracks.items():
+        for rid, row in self._row.items():
+            reached = float(self._reached_at[row])
+            weight = float(self._curv_weight[row])
             robots[rid] = {
-                "reached": tr.reached_at is not None,
-                "time_to_goal_s": tr.reached_at,
-                "path_length_m": tr.path_length,
-                "mean_curvature": tr.curv_weighted / tr.curv_weight if tr.curv_weight else 0.0,
-                "min_clearance_m": _finite_or_none(tr.min_clearance),
+                "reached": not math.isnan(reached),
+                "time_to_goal_s": None if math.isnan(reached) else reached,
+                "path_length_m": float(self._path[row]),
+                "mean_curvature": float(self._curv_weighted[row]) / weight if weight else 0.0,
+                "min_clearance_m": _finite_or_none(float(self._min_clearance[row])),
             }
-        times = [tr.reached_at for tr in self._tracks.values()]
+        times = [robots[rid]["time_to_goal_s"] for rid in self._row]
         all_in = bool(times) and all(x is not None for x in times)
-        overall = min((tr.min_clearance for tr in self._tracks.values()), default=math.inf)
+        overall = float(self._min_clearance.min()) if self._row else math.inf
         return {
             "scenario": self.scenario_name,
             "seed": self.seed,
@@ -248,6 +317,18 @@ class MetricsAccumulator:
             "planner": dict(planner),
             "messages": dict(messages),
         }
+
+
+def _checked_goal(goal: tuple[float, float] | None, tolerance: float) -> np.ndarray:
+    """(2,) goal in m, NaN for none; raises on a non-finite goal or a tolerance <= 0."""
+    if not (math.isfinite(tolerance) and tolerance > 0.0):
+        raise InvalidInputError(f"goal tolerance must be > 0, got {tolerance}")
+    if goal is None:
+        return np.full(2, np.nan)
+    g = np.asarray(goal, dtype=np.float64).reshape(2)
+    if not np.all(np.isfinite(g)):
+        raise InvalidInputError(f"goal must be finite, got {goal!r}")
+    return g
 
 
 def _finite_or_none(x: float) -> float | None:

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim_world.errors import InvalidInputError
 
 __all__ = ["clip_commands", "holonomic_step", "unicycle_step", "wrap_angle"]
+
+_EPS = float(np.finfo(np.float64).eps)
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -27,11 +31,14 @@ def unicycle_step(state: np.ndarray, command: np.ndarray, dt: float) -> np.ndarr
     u = _check(command, 2, "command")
     if s.shape[0] != u.shape[0]:
         raise InvalidInputError(f"{s.shape[0]} states but {u.shape[0]} commands")
-    if not (np.isfinite(dt) and dt >= 0.0):
+    if not (math.isfinite(dt) and dt >= 0.0):
         raise InvalidInputError(f"dt must be finite and >= 0, got {dt!r}")
     v, w = u[:, 0], u[:, 1]
     half = 0.5 * w * dt
-    chord = v * dt * np.sinc(half / np.pi)  # numpy sinc is sin(pi x)/(pi x)
+    # sin(h)/h with h -> eps at 0 (where it is 1 to the last bit), as numpy's sinc does
+    # internally but without its pi scaling round trip and wrapper overhead
+    y = np.where(half == 0.0, _EPS, half)
+    chord = v * dt * (np.sin(y) / y)
     heading = s[:, 2] + half
     out = np.empty_like(s)
     out[:, 0] = s[:, 0] + chord * np.cos(heading)
