@@ -14,6 +14,7 @@ __all__ = ["BENCHES", "register", "run"]
 #: benchmark name -> module implementing it
 BENCHES: dict[str, str] = {
     "planner": "deploy.bench_planner",
+    "sim": "deploy.bench_sim",
     "perception": "deploy.bench_perception",
 }
 
