@@ -193,23 +193,26 @@ goal = [2.0, 1.0]
     inbox = Inbox()
     bus.subscribe(inbox, bus.keys.sim_state(), WorldState, "state")
 
-    def speeds(until: float) -> list[tuple[float, dict[str, float]]]:
+    def states(until: float) -> list[tuple[float, dict[str, tuple[float, float]]]]:
+        """(sim time, {id: (speed, x)}) of every WorldState until the wall time ``until``."""
         seen = []
         while time.monotonic() < until:
             inbox.wait(0.1)
             for item in inbox.drain():
                 if isinstance(item.msg, WorldState):
-                    seen.append((item.msg.stamp, {b.id: b.v for b in item.msg.bodies}))
+                    seen.append((item.msg.stamp, {b.id: (b.v, b.x) for b in item.msg.bodies}))
         return seen
 
-    moving = [s for _, s in speeds(time.monotonic() + 25) if s["r1"] > 0.05 and s["r2"] > 0.05]
+    moving = [s for _, s in states(time.monotonic() + 25)
+              if s["r1"][0] > 0.05 and s["r2"][0] > 0.05]
     assert moving, children.log("sim") + children.log("r1")
     children.kill("r1")
-    killed_at = None
-    after = speeds(time.monotonic() + 3.0)
+    after = states(time.monotonic() + 3.0)
     killed_at = after[0][0]
     command_timeout = 0.5
     late = [s for t, s in after if t > killed_at + command_timeout + 0.1]
-    assert late and all(s["r1"] == 0.0 for s in late), after
-    assert all(s["r2"] > 0.05 for s in late[-5:]), late
+    assert late and all(s["r1"][0] == 0.0 for s in late), after
+    # r1 stands still; r2 keeps driving towards its goal
+    assert late[-1]["r1"][1] == late[0]["r1"][1]
+    assert late[-1]["r2"][1] > late[0]["r2"][1] + 0.05, late
     bus.close()
