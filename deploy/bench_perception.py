@@ -8,10 +8,12 @@ moving body is missed (treated static), the false moving-track rate on static wa
 track latency (scans from first sight to a confirmed moving track) and update time.
 
 ``--closed-loop``: each scenario x seed is run with perception on (for every
-``--modes`` velocity mode) and with every point treated as static, reporting
-collisions, min clearance and makespan. The harness here is lockstep World +
-Navigator + Perception in one process (no zenoh): every robot's pose is the true one
-at its scan stamp, control runs at the mocap rate.
+velocity mode in ``--variants``) and with every point treated as static (perception
+disabled), reporting collisions, min clearance and makespan. These runs go through
+:func:`deploy.offline.run_offline`, i.e. the agents' own AgentRuntime in lockstep.
+The recordings for the replay come from the small harness :func:`closed_loop` here
+(World + Navigator + Perception, true pose at every scan stamp), which also exposes
+the true state of every body at every scan.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from schemas.scenario import Scenario, load_scenario
 from sim_world.build import lidar_spec, world_from_scenario
 
 from .launcher import agent_params, scenario_path
+from .offline import run_offline
 
 __all__ = ["add_arguments", "closed_loop", "evaluate", "run", "truth_labels"]
 
@@ -85,7 +88,7 @@ def closed_loop(scenario: Scenario, *, perception: bool, velocity_mode: str | No
                                           spec.range_max)
                     scan = ScanInput(ranges, spec.angle_min, spec.angle_increment,
                                      velocities=m.velocities, moving=m.moving,
-                                     unconfirmed=m.unconfirmed)
+                                     unconfirmed=m.unconfirmed, bodies=m.track_id >= 0)
                 with contextlib.suppress(InvalidScanError):  # the navigator holds itself
                     navs[rid].on_scan(scan, pose, t)
                 plan_ms.append((time.perf_counter() - t0) * 1e3)
@@ -134,8 +137,10 @@ def _binned(rows: list[tuple[float, float, np.ndarray, np.ndarray]], col: int,
         true = np.array([r[3] for r in sel])
         speed = np.hypot(true[:, 0], true[:, 1])
         est_speed = np.hypot(*np.array([r[2] for r in sel]).T)
+        norm = np.hypot(err[:, 0], err[:, 1])
         out.append({"lo": lo, "hi": hi, "n": len(sel),
-                    "rmse": float(np.sqrt(np.mean((err ** 2).sum(axis=1)))),
+                    "rmse": float(np.sqrt(np.mean(norm ** 2))),
+                    "p50": float(np.median(norm)), "p95": float(np.percentile(norm, 95)),
                     "speed_bias": float(np.mean(est_speed - speed)),
                     "mean_err": [float(x) for x in err.mean(axis=0)]})
     return out
@@ -280,17 +285,21 @@ def _replay(args: argparse.Namespace, pparams: PerceptionParams) -> dict:
 
 def _closed_loop_table(args: argparse.Namespace, pparams: PerceptionParams) -> list[dict]:
     rows = []
-    variants = [("static", None)] + [(f"perception/{m}", m) for m in args.modes]
+    variants = [("static" if v == "static" else f"perception/{v}", None if v == "static" else v)
+                for v in args.variants]
     for name in args.scenario:
         base = load_scenario(scenario_path(name))
         for label, mode in variants:
             runs = []
             for k in range(args.seeds):
                 sc = _variant(base, base.seed + k, args.noise)
-                t0 = time.perf_counter()
-                metrics, _ = closed_loop(sc, perception=mode is not None, velocity_mode=mode,
-                                         pparams=pparams)
-                metrics["wall_s"] = time.perf_counter() - t0
+                override: dict[str, object] = {"perception": {"enabled": False}}
+                if mode is not None:
+                    override = {"velocity_mode": mode,
+                                "perception": pparams.model_dump()}
+                result = run_offline(sc, params_override=override)
+                metrics = dict(result.metrics)
+                metrics["wall_s"] = result.wall_s
                 runs.append(metrics)
             clear = [r["min_clearance_m"] for r in runs if r["min_clearance_m"] is not None]
             spans = [r["makespan_s"] for r in runs if r["makespan_s"] is not None]
@@ -336,6 +345,7 @@ def _print_replay(rep: dict) -> None:
         print(f"velocity error by {title}:")
         for b in rep[key]:
             print(f"  [{b['lo']:.2f}, {b['hi']:.2f})  n {b['n']:>6}  rmse {b['rmse']:.3f} m/s  "
+                  f"|err| p50 {b['p50']:.3f} p95 {b['p95']:.3f}  "
                   f"speed bias {b['speed_bias']:+.3f} m/s  mean err "
                   f"({b['mean_err'][0]:+.3f}, {b['mean_err'][1]:+.3f})")
     fr = rep["moving_body_fraction"]
@@ -384,9 +394,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--load", default=None, help="replay a saved recording instead")
     parser.add_argument("--closed-loop", action="store_true",
                         help="compare perception on (per --modes) with all-static runs")
-    parser.add_argument("--modes", nargs="+", default=["exact"],
-                        choices=["exact", "speed_only", "direction_only", "worst_case"],
-                        help="velocity modes for --closed-loop (default exact)")
+    parser.add_argument("--variants", nargs="+", default=["static", "exact"],
+                        choices=["static", "exact", "speed_only", "direction_only", "worst_case"],
+                        help="--closed-loop runs: all-static, or perception with a velocity "
+                        "mode (default static exact)")
     parser.add_argument("--json", action="store_true", help="print one JSON document")
 
 
