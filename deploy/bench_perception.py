@@ -45,6 +45,7 @@ _RANGE_BINS = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0)
 _SPEED_BINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 10.0)
 _MOVING_MPS = 0.1  # a body this fast or faster is moving in the ground truth
 _STILL_MPS = 0.02
+_FRESH_SCANS = 6  # unseen this long (1.2 s at 5 Hz), the tracker has forgotten the body
 
 
 def _variant(scenario: Scenario, seed: int, noise: float | None) -> Scenario:
@@ -154,7 +155,9 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
     counts = defaultdict(int)
     wall_tracks: set[tuple[str, int]] = set()
     episodes: dict[tuple[str, str], list[int | None]] = defaultdict(list)
-    age: dict[tuple[str, str], int] = {}
+    first: dict[tuple[str, str], int] = {}  # scan count of the observer at first sight
+    last: dict[tuple[str, str], int] = {}
+    seen_scans: dict[str, int] = defaultdict(int)
     upd_ms: list[float] = []
     for rec in records:
         rid, pose = rec["robot"], rec["pose"]
@@ -175,13 +178,13 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
         c, s = math.cos(pose[2]), math.sin(pose[2])
         me = rec["ids"].index(rid)
         v_self = rec["velocities"][me]
-        visible = set()
+        seen_scans[observer] += 1
+        now = seen_scans[observer]
         for k in np.unique(truth[truth >= 0]).tolist():
             on = truth == k
             if on.sum() < 2 or k == me:
                 continue
             body = rec["ids"][k]
-            visible.add(body)
             v_true = rec["velocities"][k]
             speed = float(np.hypot(*v_true))
             moving = m.moving[on].mean() >= 0.5
@@ -190,12 +193,13 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
             if speed >= _MOVING_MPS:
                 counts[f"moving_body_{kind}"] += 1
                 key = (observer, body)
-                if key not in age:
-                    age[key] = 0
+                # a fresh sighting: first ever, or after longer unseen than a track lives
+                if now - last.get(key, -_FRESH_SCANS) >= _FRESH_SCANS:
+                    first[key] = now
                     episodes[key].append(None)
-                age[key] += 1
+                last[key] = now
                 if moving and episodes[key][-1] is None:
-                    episodes[key][-1] = age[key]
+                    episodes[key][-1] = now - first[key] + 1
             elif speed <= _STILL_MPS:
                 counts[f"still_body_{kind}"] += 1
             if moving:
@@ -203,8 +207,6 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
                 v_est = np.array([c * vs[0] - s * vs[1], s * vs[0] + c * vs[1]])
                 dist = float(np.hypot(*(rec["poses"][k, :2] - pose[:2])))
                 rows.append((dist, float(np.hypot(*(v_true - v_self))), v_est, v_true))
-        for key in [k for k in age if k[0] == observer and k[1] not in visible]:
-            del age[key]  # the episode ended; a new sighting starts a new one
     lat = [x for eps in episodes.values() for x in eps]
     done = [x for x in lat if x is not None]
     ms = np.asarray(upd_ms)
