@@ -15,6 +15,7 @@ __all__ = ["BENCHES", "register", "run"]
 BENCHES: dict[str, str] = {
     "planner": "deploy.bench_planner",
     "sim": "deploy.bench_sim",
+    "latency": "deploy.bench_latency",
     "perception": "deploy.bench_perception",
 }
 
