@@ -11,7 +11,7 @@ track latency (scans from first sight to a confirmed moving track) and update ti
 velocity mode in ``--variants``) and with every point treated as static (perception
 disabled), reporting collisions, min clearance and makespan. These runs go through
 :func:`deploy.offline.run_offline`, i.e. the agents' own AgentRuntime in lockstep.
-The recordings for the replay come from the small harness :func:`closed_loop` here
+The recordings for the replay come from the small harness :func:`record_run` here
 (World + Navigator + Perception, true pose at every scan stamp), which also exposes
 the true state of every body at every scan.
 """
@@ -39,7 +39,7 @@ from sim_world.build import lidar_spec, world_from_scenario
 from .launcher import agent_params, scenario_path
 from .offline import run_offline
 
-__all__ = ["add_arguments", "closed_loop", "evaluate", "run", "truth_labels"]
+__all__ = ["add_arguments", "evaluate", "record_run", "run", "truth_labels"]
 
 _RANGE_BINS = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0)
 _SPEED_BINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 10.0)
@@ -55,57 +55,42 @@ def _variant(scenario: Scenario, seed: int, noise: float | None) -> Scenario:
     return scenario.model_copy(update=update)
 
 
-def closed_loop(scenario: Scenario, *, perception: bool, velocity_mode: str | None = None,
-                pparams: PerceptionParams | None = None,
-                record: bool = False) -> tuple[dict, list[dict]]:
-    """Run a scenario to its end; returns (metrics.json dict, recorded scans if asked)."""
+def record_run(scenario: Scenario, pparams: PerceptionParams) -> list[dict]:
+    """Run a scenario to its end with perception on; every scan with the true state of
+    every body (ids, poses (K, 3), velocities (K, 2) world, radii (K,)) at its stamp."""
     world = world_from_scenario(scenario, np.random.default_rng(scenario.seed))
     spec = lidar_spec(scenario)
     angles = spec.angles()
     navs: dict[str, Navigator] = {}
     percs: dict[str, Perception] = {}
-    override = {} if velocity_mode is None else {"velocity_mode": velocity_mode}
     for robot in scenario.robots:
-        params = params_from_mapping({**agent_params(scenario, robot), **override})
-        navs[robot.id] = Navigator(params)
+        navs[robot.id] = Navigator(params_from_mapping(agent_params(scenario, robot)))
         navs[robot.id].set_goal(np.array(robot.goal))
-        percs[robot.id] = Perception(pparams or PerceptionParams())
+        percs[robot.id] = Perception(pparams)
     frame_every = max(1, round(scenario.sim.physics_hz / scenario.sim.mocap_hz))
     records: list[dict] = []
-    plan_ms: list[float] = []
     while not world.all_arrived() and world.t < scenario.duration_s:
         t = world.t
         snap = world.snapshot()
         pose_of = dict(zip(snap.ids, snap.poses, strict=True))
         due = [rid for rid in world.due_scans() if rid in navs]
-        if due:
-            for rid, row in zip(due, world.scans(due), strict=True):
-                pose = pose_of[rid]
-                ranges = row.astype(np.float64)
-                scan = ScanInput(ranges, spec.angle_min, spec.angle_increment)
-                t0 = time.perf_counter()
-                if perception:
-                    m = percs[rid].update(ranges, angles, pose, t, spec.range_min,
-                                          spec.range_max)
-                    scan = ScanInput(ranges, spec.angle_min, spec.angle_increment,
-                                     velocities=m.velocities, moving=m.moving,
-                                     unconfirmed=m.unconfirmed, bodies=m.track_id >= 0)
-                with contextlib.suppress(InvalidScanError):  # the navigator holds itself
-                    navs[rid].on_scan(scan, pose, t)
-                plan_ms.append((time.perf_counter() - t0) * 1e3)
-                if record:
-                    records.append({"robot": rid, "t": t, "ranges": row, "pose": pose.copy(),
-                                    "ids": snap.ids, "poses": snap.poses,
-                                    "velocities": snap.velocities, "radii": snap.radii})
+        for rid, row in zip(due, world.scans(due) if due else [], strict=True):
+            pose = pose_of[rid]
+            ranges = row.astype(np.float64)
+            m = percs[rid].update(ranges, angles, pose, t, spec.range_min, spec.range_max)
+            scan = ScanInput(ranges, spec.angle_min, spec.angle_increment,
+                             velocities=m.velocities, moving=m.moving,
+                             unconfirmed=m.unconfirmed, bodies=m.track_id >= 0)
+            with contextlib.suppress(InvalidScanError):  # the navigator holds itself
+                navs[rid].on_scan(scan, pose, t)
+            records.append({"robot": rid, "t": t, "ranges": row, "pose": pose.copy(),
+                            "ids": snap.ids, "poses": snap.poses,
+                            "velocities": snap.velocities, "radii": snap.radii})
         if world.step_index % frame_every == 0:
             for rid, nav in navs.items():
-                v, w = nav.on_pose(pose_of[rid])
-                world.set_command(rid, v, w)
+                world.set_command(rid, *nav.on_pose(pose_of[rid]))
         world.step()
-    ms = np.asarray(plan_ms) if plan_ms else np.zeros(1)
-    planner = {"plans": len(plan_ms), "compute_ms_median": float(np.median(ms)),
-               "compute_ms_p99": float(np.percentile(ms, 99)), "deadline_misses": 0}
-    return world.metrics.to_dict(planner=planner, messages={"rejected": 0}), records
+    return records
 
 
 def truth_labels(rec: dict, angles: np.ndarray, tol: float) -> np.ndarray:
@@ -269,7 +254,7 @@ def _replay(args: argparse.Namespace, pparams: PerceptionParams) -> dict:
             base = load_scenario(scenario_path(name))
             for k in range(args.seeds):
                 sc = _variant(base, base.seed + k, args.noise)
-                _, rec = closed_loop(sc, perception=True, pparams=pparams, record=True)
+                rec = record_run(sc, pparams)
                 for r in rec:
                     r["run"] = f"{name}/{k}"  # one tracker per run and robot
                 records.extend(rec)
@@ -327,7 +312,6 @@ def _closed_loop_table(args: argparse.Namespace, pparams: PerceptionParams) -> l
 def _print_closed(r: dict) -> None:
     def f(x: float | None, spec: str) -> str:
         return "-" if x is None else format(x, spec)
-
     print(f"{r['scenario']:>16} {r['variant']:>26}  ok {r['success']:>2}/{r['runs']}  "
           f"collisions {r['collisions']:>3} (in {r['runs_with_collision']} runs)  "
           f"min clear {f(r['min_clearance_m'], '+.3f')} (median "
@@ -404,7 +388,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
+    if int(text) < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return value
+    return int(text)
