@@ -16,6 +16,7 @@ BENCHES: dict[str, str] = {
     "planner": "deploy.bench_planner",
     "sim": "deploy.bench_sim",
     "latency": "deploy.bench_latency",
+    "crowd": "deploy.bench_crowd",
     "perception": "deploy.bench_perception",
 }
 
