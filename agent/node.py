@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import threading
 import time
 
 import zenoh
 
-from schemas.bus import Bus, Inbox, open_bus
+from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace, validate_id
 from schemas.messages import (
@@ -28,6 +29,7 @@ from schemas.messages import (
     Twist2D,
 )
 
+from .errors import InvalidParamsError
 from .params import NavigatorParams, load_params
 from .runtime import AgentRuntime
 
@@ -39,7 +41,7 @@ STATUS_PERIOD_S = 1.0
 
 def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorParams,
          goal: tuple[float, float] | None = None,
-         stop: threading.Event | None = None) -> int:
+         stop: threading.Event | None = None, max_clock_skew_s: float | None = None) -> int:
     """Run the agent of ``robot_id`` until ``stop`` is set (or SIGINT/SIGTERM)."""
     stop = stop or threading.Event()
     runtime = AgentRuntime(robot_id, params, time.monotonic, goal=goal)
@@ -56,14 +58,34 @@ def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorP
                                    drop_when_congested=True)
         bus.liveliness_token(keys.alive("agent", robot_id))
         _log.info("agent %s up (zid %s)", robot_id, bus.session.zid())
-        _loop(bus, inbox, runtime, stop, cmd_pub, plan_pub, status_pub)
+        _loop(bus, inbox, runtime, stop, cmd_pub, plan_pub, status_pub,
+              ClockSkewWatch(max_clock_skew_s))
         # Leave the robot stopped, not coasting on the last command.
         cmd_pub.put(Twist2D(stamp=runtime.poses.newest_stamp or 0.0, v=0.0, omega=0.0))
     return 0
 
 
+class ClockSkewWatch:
+    """Warns (rate limited) when pose stamps and this machine's clock disagree.
+
+    Lab runs stamp poses with the mocap PC's wall clock; a Pi whose clock is off
+    (no chrony) would judge staleness wrongly. Sim and replay runs use sim time,
+    so the check is off unless ``--max-clock-skew`` is given.
+    """
+
+    def __init__(self, max_skew_s: float | None) -> None:
+        self.max_skew_s = max_skew_s
+        self._log = RateLimitedLog(_log, 10.0)
+
+    def check(self, stamp: float, now: float) -> None:
+        if self.max_skew_s is not None and abs(now - stamp) > self.max_skew_s:
+            self._log.warning("clock_skew", f"pose stamp and local clock differ by "
+                              f"{now - stamp:+.3f} s (more than {self.max_skew_s} s): "
+                              "check time sync (chrony)")
+
+
 def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
-          cmd_pub, plan_pub, status_pub) -> None:
+          cmd_pub, plan_pub, status_pub, skew: ClockSkewWatch) -> None:
     next_status = time.monotonic()
     tick = min(0.05, runtime.params.pose_timeout_s / 2)
     while not stop.is_set():
@@ -72,6 +94,8 @@ def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
         for item in inbox.drain():
             if item.msg is None:
                 continue
+            if item.name == "pose":
+                skew.check(item.msg.stamp, time.time())
             _dispatch(runtime, item.name, item.msg, cmd_pub, plan_pub)
         busy = time.monotonic() - started
         if busy > 1.0 / runtime.params.scan_rate_hz:
@@ -108,6 +132,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--goal", nargs=2, type=float, metavar=("X", "Y"),
                         help="initial goal in the world frame (m); else wait for NS/robot/ID/goal")
     parser.add_argument("--params", metavar="P.toml", help="navigator parameters (TOML)")
+    parser.add_argument("--max-clock-skew", type=float, metavar="S", default=None,
+                        help="warn when pose stamps and the local clock differ by more than S "
+                             "seconds (lab runs with wall-clock stamps; off by default)")
     parser.add_argument("--log-level", default="INFO")
     add_connect_args(parser)
     parser.set_defaults(func=run)
@@ -118,12 +145,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         robot_id = validate_id(args.id)
         params = load_params(args.params) if args.params else NavigatorParams()
-    except (ValueError, OSError) as err:
-        print(f"insetnav agent: {err}")
+        if args.max_clock_skew is not None and not args.max_clock_skew > 0:
+            raise ValueError("--max-clock-skew must be a positive number of seconds")
+    except (ValueError, OSError, InvalidParamsError) as err:
+        print(f"insetnav agent: {err}", file=sys.stderr)
         return 2
     options = options_from_args(args)
     stop = threading.Event()
     stop_on_signals(stop)
     goal = tuple(args.goal) if args.goal else None
     return main(zenoh_config(options), KeySpace(options.namespace), robot_id, params,
-                goal=goal, stop=stop)  # type: ignore[arg-type]
+                goal=goal, stop=stop, max_clock_skew_s=args.max_clock_skew)  # type: ignore[arg-type]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -202,10 +203,11 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
             if failed:
                 name, code = failed[0]
                 print(f"insetnav up: {name} exited with code {code}; see "
-                      f"{plan.out_dir / 'logs' / (name + '.log')}")
+                      f"{plan.out_dir / 'logs' / (name + '.log')}", file=sys.stderr)
                 return "failed"
             if view.wall_elapsed_s > plan.wall_timeout_s:
-                print(f"insetnav up: no end after {plan.wall_timeout_s:.0f} s wall time")
+                print(f"insetnav up: no end after {plan.wall_timeout_s:.0f} s wall time",
+                      file=sys.stderr)
                 return "wall_timeout"
         return "interrupted"
     finally:
@@ -216,7 +218,8 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
 def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcome: str) -> int:
     world_file = plan.out_dir / "world_metrics.json"
     if not world_file.exists():
-        print(f"insetnav up: the run ended ({outcome}) before sim_world wrote its metrics")
+        print(f"insetnav up: the run ended ({outcome}) before sim_world wrote its metrics",
+              file=sys.stderr)
         return 1
     metrics = json.loads(world_file.read_text())
     metrics["planner"] = _planner_summary(compute_ms, view.statuses)
@@ -271,10 +274,10 @@ def run(args: argparse.Namespace) -> int:
         for robot in scenario.robots:
             agent_params(scenario, robot)
     except (ScenarioError, InvalidParamsError, ValueError) as err:
-        print(f"insetnav up: {err}")
+        print(f"insetnav up: {err}", file=sys.stderr)
         return EXIT_USAGE
     if not 0 < args.port < 65536:
-        print(f"insetnav up: --port {args.port}: not a port")
+        print(f"insetnav up: --port {args.port}: not a port", file=sys.stderr)
         return EXIT_USAGE
     out_dir = args.out or Path("runs") / f"{scenario.name}-{datetime.now():%Y%m%d-%H%M%S}"
     # Lockstep may run slower than real time when the machine is loaded; allow for it.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from schemas.bus import Inbox, open_bus
@@ -21,7 +22,7 @@ def _goal(args: argparse.Namespace) -> int:
         robot_id = validate_id(args.id)
         goal = Goal(stamp=time.time(), x=args.x, y=args.y, tolerance=args.tolerance)
     except ValueError as err:
-        print(f"insetnav goal: {err}")
+        print(f"insetnav goal: {err}", file=sys.stderr)
         return 2
     options = options_from_args(args)
     keys = KeySpace(options.namespace)
@@ -38,7 +39,7 @@ def _stop(args: argparse.Namespace) -> int:
     try:
         key = keys.robot_estop(validate_id(args.id)) if args.id else keys.estop()
     except ValueError as err:
-        print(f"insetnav stop: {err}")
+        print(f"insetnav stop: {err}", file=sys.stderr)
         return 2
     engaged = not args.release
     reason = args.reason or ("operator stop" if engaged else "released")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 
 import zenoh
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         config = (zenoh.Config.from_file(args.config) if args.config
                   else router_config(args.listen))
     except zenoh.ZError as err:
-        print(f"insetnav router: {err}")
+        print(f"insetnav router: {err}", file=sys.stderr)
         return 2
     stop = threading.Event()
     stop_on_signals(stop)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import threading
 import time
 
@@ -126,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
             raise MocapError("--replay-speed must be >= 0")
         parse_source_spec(args.source)
     except MocapError as err:
-        print(f"insetnav mocap: {err}")
+        print(f"insetnav mocap: {err}", file=sys.stderr)
         return 2
     options = options_from_args(args)
     stop = threading.Event()
