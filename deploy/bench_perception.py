@@ -272,7 +272,11 @@ def _replay(args: argparse.Namespace, pparams: PerceptionParams) -> dict:
 
 def _closed_loop_table(args: argparse.Namespace, pparams: PerceptionParams) -> list[dict]:
     rows = []
-    variants = [("static" if v == "static" else f"perception/{v}", None if v == "static" else v)
+    # tracked_static: tracks found (so the runtime knows which points are bodies) but
+    # every point planned as static: isolates the moving-point constraints themselves
+    frozen = pparams.model_copy(update={"confirm_hits": 1, "static_speed_mps": 1e6,
+                                        "max_speed_mps": 1e6})
+    variants = [(v if v in ("static", "tracked_static") else f"perception/{v}", v)
                 for v in args.variants]
     for name in args.scenario:
         base = load_scenario(scenario_path(name))
@@ -281,9 +285,10 @@ def _closed_loop_table(args: argparse.Namespace, pparams: PerceptionParams) -> l
             for k in range(args.seeds):
                 sc = _variant(base, base.seed + k, args.noise)
                 override: dict[str, object] = {"perception": {"enabled": False}}
-                if mode is not None:
-                    override = {"velocity_mode": mode,
-                                "perception": pparams.model_dump()}
+                if mode == "tracked_static":
+                    override = {"perception": frozen.model_dump()}
+                elif mode != "static":
+                    override = {"velocity_mode": mode, "perception": pparams.model_dump()}
                 result = run_offline(sc, params_override=override)
                 metrics = dict(result.metrics)
                 metrics["wall_s"] = result.wall_s
@@ -381,8 +386,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--closed-loop", action="store_true",
                         help="compare perception on (per --modes) with all-static runs")
     parser.add_argument("--variants", nargs="+", default=["static", "exact"],
-                        choices=["static", "exact", "speed_only", "direction_only", "worst_case"],
-                        help="--closed-loop runs: all-static, or perception with a velocity "
+                        choices=["static", "tracked_static", "exact", "speed_only",
+                                 "direction_only", "worst_case"],
+                        help="--closed-loop runs: all-static (perception off), tracked_static "
+                        "(bodies tracked, all planned static), or perception with a velocity "
                         "mode (default static exact)")
     parser.add_argument("--json", action="store_true", help="print one JSON document")
 
