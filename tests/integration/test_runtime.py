@@ -13,8 +13,9 @@ import pytest
 import zenoh
 
 from schemas.bus import Bus, Inbox
+from schemas.codec import encode
 from schemas.keys import KeySpace
-from schemas.messages import AgentStatus, Goal, WorldState
+from schemas.messages import AgentStatus, Goal, Pose2D, Twist2D, WorldState
 
 from .conftest import REPO, client_config, free_port
 
@@ -216,3 +217,38 @@ goal = [2.0, 1.0]
     assert late[-1]["r1"][1] == late[0]["r1"][1]
     assert late[-1]["r2"][1] > late[0]["r2"][1] + 0.05, late
     bus.close()
+
+
+def test_garbage_on_an_agents_keys_is_counted_and_never_moves_it(router, children):
+    endpoint, session = router
+    keys = KeySpace("fuzz")
+    children.start("agent", "agent", "--id", "r1", "--goal", "1", "0", "--connect", endpoint,
+                   "--namespace", "fuzz")
+    bus = Bus(session, keys)
+    inbox = Inbox()
+    bus.subscribe(inbox, keys.robot_cmd_vel("r1"), Twist2D, "cmd", keep_every=1000)
+    bus.subscribe(inbox, keys.robot_status("r1"), AgentStatus, "status")
+    assert _wait_status(bus, "r1", timeout_s=30) is not None, children.log("agent")
+    garbage = [b"", b"\x00" * 7, b"\xc1\xc1", encode(Goal(stamp=0.0, x=0.0, y=0.0)),
+               encode(Pose2D(stamp=1.0, x=0.0, y=0.0, yaw=0.0))[:-2]]
+    for i in range(40):
+        session.put(keys.robot_scan("r1"), garbage[i % len(garbage)])
+        session.put(keys.robot_pose("r1"), encode(Pose2D(stamp=1.0 + 0.01 * i, x=0.0, y=0.0,
+                                                         yaw=0.0)))
+        time.sleep(0.01)
+    status = None
+    commands: list[Twist2D] = []
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        inbox.wait(0.2)
+        for item in inbox.drain():
+            if isinstance(item.msg, Twist2D):
+                commands.append(item.msg)
+            elif isinstance(item.msg, AgentStatus) and item.msg.rejected:
+                status = item.msg
+        if status is not None and sum(status.rejected.values()) >= 5:
+            break
+    bus.close()
+    assert status is not None
+    assert {"scan/malformed", "scan/wrong_type"} <= set(status.rejected), status.rejected
+    assert commands and all(c.v == 0.0 and c.omega == 0.0 for c in commands)

@@ -1,0 +1,165 @@
+"""AgentRuntime: the robot moves only on a fresh plan and a fresh pose; bad input is counted."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from agent.params import NavigatorParams
+from agent.runtime import AgentRuntime
+from schemas.messages import EStop, Goal, LaserScan, Pose2D
+
+BEAMS = 360
+INC = 2 * math.pi / BEAMS
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def scan(stamp: float, ranges: np.ndarray | None = None) -> LaserScan:
+    r = np.full(BEAMS, 3.0, dtype=np.float32) if ranges is None else ranges.astype(np.float32)
+    return LaserScan(stamp=stamp, angle_min=-math.pi, angle_max=-math.pi + (BEAMS - 1) * INC,
+                     angle_increment=INC, time_increment=0.0, scan_time=0.2, range_min=0.16,
+                     range_max=8.0, ranges=r)
+
+
+def pose(stamp: float, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> Pose2D:
+    return Pose2D(stamp=stamp, x=x, y=y, yaw=yaw)
+
+
+def moving(cmd) -> bool:
+    return cmd.v != 0.0 or cmd.omega != 0.0
+
+
+@pytest.fixture
+def rt() -> AgentRuntime:
+    return AgentRuntime("r1", NavigatorParams(), FakeClock(), goal=(2.0, 0.5))
+
+
+def test_moves_on_fresh_plan_and_pose(rt):
+    rt.on_pose(pose(0.0))
+    plan = rt.on_scan(scan(0.0))
+    assert plan is not None and plan.status in ("ok", "latched")
+    cmd, _ = rt.on_pose(pose(0.01))
+    assert moving(cmd) and cmd.answers_stamp == 0.01
+
+
+def test_no_goal_no_motion():
+    rt = AgentRuntime("r1", NavigatorParams(), FakeClock())
+    rt.on_pose(pose(0.0))
+    plan = rt.on_scan(scan(0.0))
+    assert plan is not None and plan.status == "holding"
+    cmd, _ = rt.on_pose(pose(0.01))
+    assert not moving(cmd)
+    assert rt.status(Counter()).state == "waiting"
+
+
+def test_pose_without_any_scan_does_not_move(rt):
+    for i in range(10):
+        cmd, _ = rt.on_pose(pose(i * 0.01))
+        assert not moving(cmd)
+
+
+def test_stale_scan_stops_the_robot(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    timeout = rt.params.scan_timeout_s
+    cmd, _ = rt.on_pose(pose(timeout - 0.01))
+    assert moving(cmd)
+    cmd, _ = rt.on_pose(pose(timeout + 0.01))
+    assert not moving(cmd)
+    assert rt.status(Counter()).state == "stale"
+
+
+def test_out_of_order_pose_is_counted_and_answered_with_a_stop(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    rt.on_pose(pose(0.05))
+    cmd, _ = rt.on_pose(pose(0.02, x=5.0))  # older than the newest: refused
+    assert not moving(cmd)
+    assert rt.rejected["pose/out_of_order"] == 1
+    cmd, _ = rt.on_pose(pose(0.06))  # the stream goes on: nothing else was lost
+    assert moving(cmd)
+
+
+def test_invalid_scan_is_counted_holds_and_the_next_valid_scan_plans_again(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    assert moving(rt.on_pose(pose(0.01))[0])
+    bad = np.full(BEAMS, np.nan)
+    rt.on_pose(pose(0.2))
+    plan = rt.on_scan(scan(0.2, bad))
+    assert plan is not None and plan.status == "holding"
+    assert rt.rejected["scan/invalid_scan"] == 1
+    assert not moving(rt.on_pose(pose(0.21))[0])
+    rt.on_scan(scan(0.4))
+    rt.on_pose(pose(0.4))
+    assert moving(rt.on_pose(pose(0.41))[0])
+
+
+def test_scan_waits_for_the_pose_at_its_stamp_then_plans(rt):
+    rt.on_pose(pose(0.0))
+    assert rt.on_scan(scan(0.05)) is None  # pose at 0.05 not there yet
+    _, plan = rt.on_pose(pose(0.06))
+    assert plan is not None and plan.stamp == 0.05
+    assert plan.pose_x == 0.0
+
+
+def test_scan_without_pose_near_its_stamp_is_counted(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(5.0))
+    rt.on_pose(pose(5.5))  # the bracket around 5.0 is 5.5 s wide: no trustworthy pose
+    assert rt.rejected["scan/no_pose_at_stamp"] == 1
+
+
+def test_estop_stops_and_release_resumes_after_a_new_plan(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    rt.on_estop("estop_all", EStop(stamp=0.0, engaged=True))
+    assert not moving(rt.on_pose(pose(0.01))[0])
+    rt.on_pose(pose(0.2))
+    assert rt.on_scan(scan(0.2)).status == "holding"
+    assert not moving(rt.on_pose(pose(0.21))[0])
+    rt.on_estop("estop_all", EStop(stamp=0.3, engaged=False))
+    rt.on_scan(scan(0.4))
+    rt.on_pose(pose(0.4))
+    assert moving(rt.on_pose(pose(0.41))[0])
+
+
+def test_one_robot_estop_scope_is_independent_of_the_fleet_one(rt):
+    rt.on_estop("estop", EStop(stamp=0.0, engaged=True))
+    rt.on_estop("estop_all", EStop(stamp=0.0, engaged=False))
+    assert rt.estopped
+
+
+def test_watchdog_stops_when_input_stops_arriving(rt):
+    clock: FakeClock = rt._clock  # the injected clock
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    assert moving(rt.on_pose(pose(0.01))[0])
+    assert rt.watchdog() is None
+    clock.now += rt.params.pose_timeout_s + 0.01
+    stop = rt.watchdog()
+    assert stop is not None and not moving(stop) and stop.answers_stamp is None
+    assert rt.watchdog() is None  # said once, not repeated while already stopped
+
+
+def test_goal_message_replaces_the_goal(rt):
+    rt.on_goal(Goal(stamp=1.0, x=-1.0, y=-1.0, tolerance=0.1))
+    assert rt.goal == (-1.0, -1.0)
+    assert rt.status(Counter()).goal_x == -1.0
+
+
+def test_rejected_counts_merge_wire_and_runtime_reasons(rt):
+    rt.on_pose(pose(1.0))
+    rt.on_pose(pose(0.5))
+    status = rt.status(Counter({"scan/malformed": 3}))
+    assert status.rejected == {"pose/out_of_order": 1, "scan/malformed": 3}
