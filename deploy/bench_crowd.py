@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from deploy.bench_latency import free_port
 from deploy.bench_sim import int_list, machine_info
 from deploy.processes import insetnav_argv
 from schemas.codec import decode
@@ -41,7 +40,7 @@ from schemas.errors import DecodeError
 from schemas.keys import DEFAULT_NAMESPACE, KeySpace
 from schemas.messages import AgentStatus
 
-__all__ = ["ProcSample", "add_arguments", "proc_sample", "role_of", "run"]
+__all__ = ["ProcSample", "add_arguments", "free_port", "proc_sample", "role_of", "run"]
 
 _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 _RT = re.compile(r"stepped ([\d.]+) s sim time in ([\d.]+) s wall: ([\d.]+)x real time")
@@ -56,6 +55,13 @@ class ProcSample:
     rss_mb: float
     pss_mb: float
     threads: int
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1 (for a run's router)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
 
 
 def proc_sample(pid: int) -> ProcSample | None:

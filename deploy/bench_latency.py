@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import sys
 import tempfile
 import threading
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from deploy.bench_crowd import ProcSample, free_port, proc_sample
 from deploy.bench_planner import make_scene
 from deploy.bench_sim import int_list, machine_info
 from deploy.processes import ProcessGroup, insetnav_argv
@@ -37,17 +37,11 @@ from schemas.errors import DecodeError
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, LaserScan, PlanInfo, Pose2D, Twist2D
 
-__all__ = ["add_arguments", "echo_main", "free_port", "run", "synthetic_scan"]
+__all__ = ["add_arguments", "echo_main", "run", "synthetic_scan"]
 
 _POSE_HZ = 100.0
 _TICKS_PER_SCAN = 20  # 5 Hz scans
 _GOAL = ("4.0", "3.0")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def synthetic_scan(stamp: float, ranges: np.ndarray) -> LaserScan:
@@ -84,8 +78,16 @@ def _wait_alive(session: zenoh.Session, keys: KeySpace, ids: list[str], timeout_
 
 
 def _measure(session: zenoh.Session, keys: KeySpace, ids: list[str], rounds: int,
-             ranges: np.ndarray) -> dict[str, object]:
-    """Stream poses and scans to ``ids`` for ``rounds`` scan periods; returns the case row."""
+             ranges: np.ndarray, pids: list[int]) -> dict[str, object]:
+    """Stream poses and scans to ``ids`` for ``rounds`` scan periods; returns the case row.
+
+    ``pids`` (the agents' processes) are sampled over 2 s before streaming (idle) and over
+    the measured periods (busy: 5 Hz scans, 100 Hz poses).
+    """
+    idle0 = _samples(pids)
+    time.sleep(2.0)
+    idle = _usage(idle0, _samples(pids))
+    busy0: list[ProcSample | None] = []
     cmds, plans, pongs, statuses = _Recorder(), _Recorder(), _Recorder(), _Recorder()
     subs = [session.declare_subscriber(keys.robot_cmd_vel("*"), cmds),
             session.declare_subscriber(keys.robot_plan("*"), plans),
@@ -105,6 +107,8 @@ def _measure(session: zenoh.Session, keys: KeySpace, ids: list[str], rounds: int
     t0 = time.perf_counter_ns()
     warmup = 2 * _TICKS_PER_SCAN
     for tick in range(warmup + rounds * _TICKS_PER_SCAN):
+        if tick == warmup:
+            busy0 = _samples(pids)
         stamp = round(tick / _POSE_HZ, 6)
         pose = encode(Pose2D(stamp=stamp, x=0.02 * stamp, y=0.0, yaw=0.3))
         for i in ids:
@@ -121,10 +125,31 @@ def _measure(session: zenoh.Session, keys: KeySpace, ids: list[str], rounds: int
             ping_sent.append(time.perf_counter_ns())
             ping_pub.put(ping)
         _sleep_until(t0 + (tick + 1) * period_ns)
+    busy = _usage(busy0, _samples(pids))
     time.sleep(1.5)  # the last answers and a status from every agent
     for handle in [*subs, ping_pub, *(p for pair in pubs.values() for p in pair)]:
         handle.undeclare()
-    return _row(ids, rounds, cmds, plans, pongs, statuses, scan_sent, ping_sent)
+    row = _row(ids, rounds, cmds, plans, pongs, statuses, scan_sent, ping_sent)
+    for name, (cpu, rss, threads) in (("idle", idle), ("busy", busy)):
+        row[f"agent_cpu_{name}"] = cpu
+        row[f"agent_rss_mb_{name}"] = rss
+        row[f"agent_threads_{name}"] = threads
+    return row
+
+
+def _samples(pids: list[int]) -> list[ProcSample | None]:
+    return [proc_sample(p) for p in pids]
+
+
+def _usage(first: list[ProcSample | None],
+           last: list[ProcSample | None]) -> tuple[float, float, int]:
+    """Mean CPU (fraction of a core) between two samples, median RSS (MB), max threads."""
+    pairs = [(a, b) for a, b in zip(first, last, strict=True)
+             if a is not None and b is not None and b.t > a.t]
+    if not pairs:
+        return float("nan"), float("nan"), 0
+    cpu = float(np.mean([(b.cpu_s - a.cpu_s) / (b.t - a.t) for a, b in pairs]))
+    return cpu, float(np.median([b.rss_mb for _, b in pairs])), max(b.threads for _, b in pairs)
 
 
 def _sleep_until(t_ns: int) -> None:
@@ -210,7 +235,9 @@ def run(args: argparse.Namespace) -> int:
                         started.append(rid)
                     _wait_alive(session, keys, started, timeout_s=60.0 + n)
                     time.sleep(1.0)
-                    cases.append(_measure(session, keys, list(started), args.rounds, ranges))
+                    pids = [group.children[f"agent_{r}"].process.pid for r in started]
+                    cases.append(_measure(session, keys, list(started), args.rounds, ranges,
+                                          pids))
         finally:
             group.shutdown()
     report = {"machine": before, "loadavg_after": machine_info()["loadavg"], "cases": cases}
@@ -230,6 +257,11 @@ def run(args: argparse.Namespace) -> int:
               f"{c['pingpong_ms_p10']:6.3f} {c['pingpong_ms_p99']:6.2f} | {c['ratio']:5.2f} "
               f"{c['added_ms']:6.3f} {c['planner_ms_median']:7.3f} "
               f"{'yes' if c['meets_target'] else 'no':>3} | {c['answered']}/{c['scans_sent']}")
+    for c in cases:
+        print(f"{c['agents']:>6} agents, per agent: idle {100 * c['agent_cpu_idle']:.1f}% of a "
+              f"core, {c['agent_rss_mb_idle']:.0f} MB, {c['agent_threads_idle']} threads; busy "
+              f"{100 * c['agent_cpu_busy']:.1f}%, {c['agent_rss_mb_busy']:.0f} MB, "
+              f"{c['agent_threads_busy']} threads")
     return 0
 
 

@@ -27,6 +27,9 @@ def test_json_shape(capsys) -> None:
     assert 0 < case["loop_ms_p10"] <= case["loop_ms_median"] <= case["loop_ms_p99"]
     assert case["added_ms"] == pytest.approx(case["loop_ms_median"] - case["pingpong_ms_median"])
     assert isinstance(case["meets_target"], bool) and case["plans"] >= 1
+    # the agent process itself, idle and while streamed (clock-tick resolution: >= 0)
+    assert case["agent_cpu_idle"] >= 0 and case["agent_cpu_busy"] > 0
+    assert case["agent_rss_mb_busy"] > 10 and case["agent_threads_busy"] >= 2
 
 
 def test_synthetic_scan_is_a_valid_laser_scan() -> None:
