@@ -5,14 +5,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from schemas.scenario import CircleObstacle, HumanConfig, Scenario
 
+from .errors import WorldConfigError
 from .geometry import make_static_map
 from .humans import WaypointWalker
 from .lidar import LidarSpec
 from .world import BodySpec, World
 
-__all__ = ["human_spec", "lidar_spec", "world_from_scenario"]
+__all__ = ["HUMAN_W_MAX", "human_spec", "lidar_spec", "world_from_scenario"]
+
+#: rad/s: a person turns on the spot in about half a second
+HUMAN_W_MAX = 4.0 * math.pi
 
 
 def lidar_spec(scenario: Scenario) -> LidarSpec:
@@ -23,19 +28,24 @@ def lidar_spec(scenario: Scenario) -> LidarSpec:
     )
 
 
-def human_spec(human: HumanConfig, v_max: float) -> BodySpec:
-    """A scripted (waypoints) or teleop human; social humans walk their waypoints for now."""
-    if human.start is not None:
-        start = tuple(human.start)
-    else:
-        (x0, y0), (x1, y1) = human.waypoints[0], human.waypoints[1]
-        start = (x0, y0, math.atan2(y1 - y0, x1 - x0))
+def human_spec(human: HumanConfig, v_max: float,
+               start: tuple[float, float, float] | None = None) -> BodySpec:
+    """A human body: blind waypoint walker, social force walker, or teleoperated.
+
+    ``start`` overrides the scenario's pose (a teleop human joining at its own spawn);
+    without either, raises WorldConfigError (a bare teleop slot has no pose).
+    v_max m/s caps every human (sim_world's human speed limit).
+    """
+    pose = start if start is not None else human.initial_pose()
+    if pose is None:
+        raise WorldConfigError(f"human {human.id!r} has no start pose")
     walker = None
     if human.mode != "teleop":
         walker = WaypointWalker(np.asarray(human.waypoints, dtype=float), human.speed,
                                 human.loop)
-    return BodySpec(id=human.id, kind="human", radius=human.radius, start=start,
-                    v_max=v_max, w_max=4.0 * math.pi, walker=walker)
+    return BodySpec(id=human.id, kind="human", radius=human.radius, start=tuple(pose),
+                    v_max=v_max, w_max=HUMAN_W_MAX, walker=walker,
+                    social=human.mode == "social")
 
 
 def world_from_scenario(scenario: Scenario, rng: np.random.Generator) -> World:

@@ -1,7 +1,9 @@
 """The whole simulated world, stepped at a fixed rate by the node.
 
 Robots and teleoperated humans are unicycles driven by their last command (zeroed once it is
-older than the command timeout); scripted humans walk their waypoints. Sim time is
+older than the command timeout); scripted humans walk their waypoints blindly, social humans
+walk them under the social force model (:mod:`sim_world.social`), reacting to each other,
+to every other body and to the static map. Sim time is
 ``step_index * dt`` (no accumulated rounding), so seeded runs reproduce exactly.
 """
 
@@ -20,11 +22,16 @@ from sim_world.humans import WaypointWalker, waypoint_velocity
 from sim_world.lidar import LidarSpec, cast_scans
 from sim_world.metrics import CollisionEvent, MetricsAccumulator
 from sim_world.physics import clip_commands, unicycle_step, wrap_angle
+from sim_world.social import Discs, make_social_force
 
 __all__ = ["BodySpec", "World", "WorldSnapshot"]
 
 BodyKind = Literal["robot", "human"]
 _SPAWN_TRIES = 512
+#: m: a social walker takes its next waypoint within max(this, its radius) of the current one
+SOCIAL_REACH_M = 0.3
+#: m/s: below this a social walker keeps its heading (no yaw jitter when standing)
+_HEADING_SPEED = 0.05
 
 
 @dataclass(frozen=True)
@@ -32,6 +39,7 @@ class BodySpec:
     """One body. radius m; start (x m, y m, yaw rad); v_max m/s; w_max rad/s; goal (x, y) m.
 
     ``walker`` scripts a human; a human without one is teleoperated (driven by commands).
+    ``social`` makes a walker follow the social force model instead of walking blindly.
     """
 
     id: str
@@ -43,6 +51,7 @@ class BodySpec:
     goal: tuple[float, float] | None = None
     goal_tolerance: float = 0.05
     walker: WaypointWalker | None = None
+    social: bool = False
 
     def __post_init__(self) -> None:
         if not self.id:
@@ -64,6 +73,8 @@ class BodySpec:
             raise WorldConfigError(f"body {self.id!r}: goal_tolerance must be > 0")
         if self.walker is not None and self.kind != "human":
             raise WorldConfigError(f"body {self.id!r}: only humans can have a walker")
+        if self.social and self.walker is None:
+            raise WorldConfigError(f"body {self.id!r}: a social human needs a walker")
 
 
 @dataclass(frozen=True)
@@ -121,6 +132,8 @@ class World:
         self._velocities = np.empty((0, 2))
         self._walker_index: dict[str, int] = {}
         self._scan_phase: dict[str, float] = {}
+        self._social_step = make_social_force()
+        self._social_idx = np.empty(0, dtype=np.int64)  # rows of the social walkers
         self.metrics = MetricsAccumulator([], np.empty((0, 2)), np.empty(0), scenario_name, seed)
         for spec in bodies:
             self.add_body(spec)
@@ -154,6 +167,7 @@ class World:
         self._velocities = np.vstack([self._velocities, [0.0, 0.0]])
         if spec.walker is not None:
             self._walker_index[spec.id] = spec.walker.index
+        self._index_social()
         if spec.kind == "robot":
             # unsynchronised sensors: each robot's scan instants are offset by its own phase
             self._scan_phase[spec.id] = float(self._rng.uniform(0.0, self.scan_period))
@@ -174,6 +188,11 @@ class World:
         self._omegas = np.delete(self._omegas, i)
         self._walker_index.pop(body_id, None)
         self._scan_phase.pop(body_id, None)
+        self._index_social()
+
+    def _index_social(self) -> None:
+        self._social_idx = np.array([i for i, s in enumerate(self._specs) if s.social],
+                                    dtype=np.int64)
 
     def set_goal(self, body_id: str, goal: tuple[float, float] | None) -> None:
         """Change a robot's goal for the metrics (arrival is judged against it)."""
@@ -242,7 +261,7 @@ class World:
         speeds, omegas = cmd[:, 0].copy(), cmd[:, 1].copy()
         vel = np.stack([speeds * np.cos(new[:, 2]), speeds * np.sin(new[:, 2])], axis=1)
         for i, spec in enumerate(self._specs):
-            if spec.walker is None:
+            if spec.walker is None or spec.social:
                 continue
             wv, self._walker_index[spec.id] = waypoint_velocity(
                 old[i, :2], spec.walker, dt, self._walker_index[spec.id]
@@ -255,9 +274,53 @@ class World:
             speeds[i] = speed
             omegas[i] = float(wrap_angle(yaw - old[i, 2])) / dt
             vel[i] = wv
+        if self._social_idx.size:
+            self._step_social(old, new, speeds, omegas, vel)
         self._poses, self._speeds, self._omegas, self._velocities = new, speeds, omegas, vel
         self.step_index += 1
         return self._account()
+
+    def _step_social(self, old: np.ndarray, new: np.ndarray, speeds: np.ndarray,
+                     omegas: np.ndarray, vel: np.ndarray) -> None:
+        """Move the social walkers (in place in new/speeds/omegas/vel, (K, ...) arrays).
+
+        Everyone moves simultaneously: the walkers react to the state at the start of the
+        step (``old`` poses, the velocities of the previous step)."""
+        idx = self._social_idx
+        others = np.setdiff1d(np.arange(len(self._specs)), idx)
+        radii = np.array([s.radius for s in self._specs])
+        goals = np.empty((idx.size, 2))
+        desired = np.empty(idx.size)
+        for row, i in enumerate(idx):
+            spec = self._specs[i]
+            walker = spec.walker
+            if walker is None:  # guaranteed by BodySpec
+                raise SimError(f"social body {spec.id!r} without a walker")
+            k = self._walker_index[spec.id]
+            gap = walker.waypoints[k] - old[i, :2]
+            if math.hypot(gap[0], gap[1]) <= max(SOCIAL_REACH_M, spec.radius):
+                k = (k + 1) % len(walker.waypoints) if walker.loop else min(
+                    k + 1, len(walker.waypoints) - 1)
+                self._walker_index[spec.id] = k
+            goals[row] = walker.waypoints[k]
+            desired[row] = walker.speed
+        people = Discs(old[idx, :2], self._velocities[idx], radii[idx])
+        robots = Discs(old[others, :2], self._velocities[others], radii[others])
+        v_max = np.array([self._specs[i].v_max for i in idx])
+        pos, v = self._social_step(people, goals, desired, v_max, robots, self.smap, self.dt)
+        # nobody leaves the room, walls or not
+        xmin, ymin, xmax, ymax = self.smap.bounds
+        r = radii[idx]
+        pos[:, 0] = np.clip(pos[:, 0], xmin + r, xmax - r)
+        pos[:, 1] = np.clip(pos[:, 1], ymin + r, ymax - r)
+        v = (pos - old[idx, :2]) / self.dt
+        speed = np.hypot(v[:, 0], v[:, 1])
+        yaw = np.where(speed > _HEADING_SPEED, np.arctan2(v[:, 1], v[:, 0]), old[idx, 2])
+        new[idx, :2] = pos
+        new[idx, 2] = yaw
+        speeds[idx] = speed
+        omegas[idx] = wrap_angle(yaw - old[idx, 2]) / self.dt
+        vel[idx] = v
 
     def _account(self) -> list[CollisionEvent]:
         return self.metrics.update(
