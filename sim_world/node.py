@@ -4,6 +4,16 @@ Publishes each robot's LaserScan on ``NS/robot/ID/scan``, mocap frames of all
 bodies on ``NS/mocap/frame``, ground truth on ``NS/sim/state``, events and a
 clock; applies ``NS/robot/*/cmd_vel`` and ``NS/human/*/cmd_vel``.
 
+People join and leave: a liveliness token ``NS/alive/human/ID`` appearing adds a teleoperated
+human body at the pose its process answers on ``NS/human/ID/spawn`` (else the scenario's
+teleop slot, else a free spot near the edge); the token going away (quit or killed) removes
+it. An id already used by a body or a live agent is refused (SimEvent ``left`` with a
+``refused:`` detail), never added twice. Human commands apply as they arrive, also in
+lockstep (people do not answer the lockstep).
+
+E-stops: ``NS/estop`` and ``NS/robot/ID/estop`` (latched) zero the robots' commands at once
+and while engaged, a second line of defence behind the agents' own e-stop handling.
+
 Real time (default): physics steps are paced by the wall clock.
 Lockstep: each step publishes the mocap frame and waits until every live agent
 has answered that pose (a Twist2D with ``answers_stamp`` equal to the frame
@@ -18,13 +28,16 @@ import json
 import logging
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
 import zenoh
 
 from schemas.bus import Bus, Inbox, LivelinessEvent, Received, open_bus
+from schemas.codec import decode
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.errors import DecodeError
 from schemas.keys import KeySpace
 from schemas.messages import (
     BodyState,
@@ -38,11 +51,12 @@ from schemas.messages import (
     Twist2D,
     WorldState,
 )
-from schemas.scenario import Scenario, ScenarioError, load_scenario
+from schemas.scenario import HumanConfig, Scenario, ScenarioError, load_scenario
 
-from .build import lidar_spec, world_from_scenario
+from .build import HUMAN_W_MAX, lidar_spec, world_from_scenario
 from .errors import SimError
-from .world import World
+from .teleop import DEFAULT_HUMAN_RADIUS_M, read_spawn_request, spawn_key
+from .world import BodySpec, World
 
 __all__ = ["main", "register", "run"]
 
@@ -50,25 +64,36 @@ _log = logging.getLogger("insetnav.sim")
 
 
 class _Liveness:
-    """Agents alive now, updated from zenoh's liveliness callback."""
+    """Agents alive now, and human joins/leaves in arrival order, from zenoh's liveliness
+    callback (which only records them: the loop acts on them)."""
 
     def __init__(self, keys: KeySpace, inbox: Inbox) -> None:
         self._keys = keys
         self._inbox = inbox
         self._lock = threading.Lock()
         self.agents: set[str] = set()
+        self._human_events: deque[tuple[str, bool]] = deque()
 
     def on_event(self, event: LivelinessEvent) -> None:
         parsed = self._keys.parse_alive(event.key)
-        if parsed is None or parsed[0] != "agent":
+        if parsed is None or parsed[0] not in ("agent", "human"):
             return
         with self._lock:
-            (self.agents.add if event.alive else self.agents.discard)(parsed[1])
+            if parsed[0] == "agent":
+                (self.agents.add if event.alive else self.agents.discard)(parsed[1])
+            else:
+                self._human_events.append((parsed[1], event.alive))
         self._inbox.notify()
 
     def snapshot(self) -> set[str]:
         with self._lock:
             return set(self.agents)
+
+    def take_human_events(self) -> list[tuple[str, bool]]:
+        with self._lock:
+            out = list(self._human_events)
+            self._human_events.clear()
+        return out
 
 
 class SimNode:
@@ -86,6 +111,11 @@ class SimNode:
         self.live = _Liveness(self.keys, self.inbox)
         self.robot_ids = [r.id for r in scenario.robots]
         self.estopped = False
+        self.robot_estops: set[str] = set()
+        self.teleop: set[str] = set()  # joined teleoperated humans
+        self._slots: dict[str, HumanConfig] = {h.id: h for h in scenario.humans
+                                               if h.mode == "teleop"}
+        self._spawn_rng = np.random.default_rng([scenario.seed, 7])  # joins don't shift noise
         self.rejected_commands = 0
         spec = lidar_spec(scenario)
         self._scan_template = dict(
@@ -103,7 +133,9 @@ class SimNode:
         bus.subscribe(self.inbox, keys.human_cmd_vel("*"), Twist2D, "human_cmd_vel")
         bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=backlog)
         bus.subscribe(self.inbox, keys.estop(), EStop, "estop", latched=True)
+        bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
+        bus.watch_liveliness(keys.alive("human", "*"), self.live.on_event)
         self.scan_pubs = {rid: bus.publisher(keys.robot_scan(rid), LaserScan)
                           for rid in self.robot_ids}
         self.frame_pub = bus.publisher(keys.mocap_frame(), MocapFrame, express=True)
@@ -128,21 +160,27 @@ class SimNode:
             msg = item.msg
             if msg is None:
                 continue
-            if item.name == "estop" and isinstance(msg, EStop):
-                self.estopped = msg.engaged
+            if isinstance(msg, EStop):
+                self._on_estop(item, msg)
                 continue
             if not isinstance(msg, Twist2D):
                 continue
-            body_id = self.keys.robot_id_of(item.key) if item.name == "cmd_vel" else (
-                item.key.rsplit("/", 2)[-2])
+            robot = item.name == "cmd_vel"
+            body_id = self.keys.robot_id_of(item.key) if robot else item.key.rsplit("/", 2)[-2]
             if body_id is None:
                 continue
-            if item.name == "cmd_vel":
+            if not robot and body_id not in self.teleop:
+                self.rejected_commands += 1  # a person not (or no longer) in the world
+                continue
+            if robot:
                 self._last_answer[body_id] = msg.answers_stamp
-            if self.lockstep and item.name == "cmd_vel" and msg.answers_stamp != answers_for:
+            if self.lockstep and robot and msg.answers_stamp != answers_for:
                 continue  # only answers to this step's pose count in lockstep
-            v, omega = (0.0, 0.0) if self.estopped else (msg.v, msg.omega)
+            stopped = robot and (self.estopped or body_id in self.robot_estops)
+            v, omega = (0.0, 0.0) if stopped else (msg.v, msg.omega)
             try:
+                if robot and self.world.spec(body_id).kind != "robot":
+                    raise SimError(f"{body_id} is not a robot")
                 self.world.set_command(body_id, v, omega)
             except SimError:
                 self.rejected_commands += 1
@@ -150,6 +188,80 @@ class SimNode:
             if item.name == "cmd_vel":
                 answered.add(body_id)
         return answered
+
+    def _on_estop(self, item: Received, msg: EStop) -> None:
+        """Latch an e-stop; engaging one stops the robots it covers now, not at the timeout."""
+        if item.name == "estop":
+            self.estopped = msg.engaged
+            covered = [r for r in self.world.ids if self.world.spec(r).kind == "robot"]
+        else:
+            rid = self.keys.robot_id_of(item.key)
+            if rid is None:
+                return
+            (self.robot_estops.add if msg.engaged else self.robot_estops.discard)(rid)
+            covered = [rid] if rid in self.world.ids else []
+        if msg.engaged:
+            _log.warning("e-stop engaged for %s: %s", covered, msg.reason)
+            for rid in covered:
+                self.world.set_command(rid, 0.0, 0.0)
+
+    # -- people joining and leaving ---------------------------------------------------
+    def _sync_humans(self) -> None:
+        for human_id, alive in self.live.take_human_events():
+            if alive:
+                self._join(human_id)
+            elif human_id in self.teleop and not self.bus.alive(
+                    self.keys.alive("human", human_id)):
+                # the check covers a refused duplicate's token going while the first stays
+                self.world.remove_body(human_id)
+                self.teleop.discard(human_id)
+                _log.info("human %s left", human_id)
+                self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id))
+
+    def _refuse(self, human_id: str, why: str) -> None:
+        _log.warning("refused human %s: %s", human_id, why)
+        self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id,
+                                    detail=f"refused: {why}"))
+
+    def _join(self, human_id: str) -> None:
+        if human_id in self.teleop:
+            _log.warning("a second token for human %s: ignored", human_id)
+            return
+        if human_id in self.world.ids:
+            kind = self.world.spec(human_id).kind
+            self._refuse(human_id, f"id {human_id!r} is already a {kind} in the world")
+            return
+        if human_id in self.live.snapshot() or human_id in self.robot_ids:
+            self._refuse(human_id, f"id {human_id!r} is a robot of this session")
+            return
+        try:
+            pose, radius = self._spawn_request(human_id)
+            if pose is None:
+                pose = self.world.free_spawn(radius, self._spawn_rng)
+            self.world.add_body(BodySpec(human_id, "human", radius, pose,
+                                         v_max=self.scenario.sim.human_v_max,
+                                         w_max=HUMAN_W_MAX))
+        except (SimError, DecodeError) as err:
+            self._refuse(human_id, str(err))
+            return
+        self.teleop.add(human_id)
+        x, y, yaw = pose
+        _log.info("human %s joined at (%.2f, %.2f, %.2f)", human_id, x, y, yaw)
+        self.event_pub.put(SimEvent(stamp=self.world.t, kind="joined", a=human_id,
+                                    detail=f"at ({x:.3f}, {y:.3f}, {yaw:.3f}) r={radius}"))
+
+    def _spawn_request(self, human_id: str) -> tuple[tuple[float, float, float] | None, float]:
+        """(pose or None for a free spot, radius m) from the human's queryable, else the
+        scenario's teleop slot, else defaults."""
+        slot = self._slots.get(human_id)
+        pose = slot.initial_pose() if slot is not None else None
+        radius = slot.radius if slot is not None else DEFAULT_HUMAN_RADIUS_M
+        for reply in self.bus.session.get(spawn_key(self.keys, human_id), timeout=1.0):
+            if reply.ok is not None:
+                asked, radius = read_spawn_request(
+                    decode(reply.ok.payload.to_bytes(), WorldState), human_id)
+                return (asked if asked is not None else pose), radius
+        return pose, radius
 
     def _plans_answered(self, items: list[Received], stamp: float) -> set[str]:
         return {self.keys.robot_id_of(i.key) or "" for i in items
@@ -225,6 +337,7 @@ class SimNode:
             if wanted <= self.live.snapshot():
                 return
             self.inbox.wait(0.05)
+            self._sync_humans()
             self._apply(self.inbox.drain(), None)
         missing = sorted(wanted - self.live.snapshot())
         if missing:
@@ -232,6 +345,7 @@ class SimNode:
 
     def step(self, stop: threading.Event) -> None:
         world = self.world
+        self._sync_humans()
         frame_step = world.step_index % self._frame_every == 0
         if self.lockstep:
             # Scans wait for the next frame (at most one mocap period), so that every agent

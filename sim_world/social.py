@@ -34,7 +34,8 @@ import numpy as np
 from sim_world.errors import InvalidInputError, WorldConfigError
 from sim_world.geometry import StaticMap
 
-__all__ = ["Discs", "SocialForceFn", "SocialForceParams", "make_social_force", "social_accelerations"]
+__all__ = ["Discs", "SocialForceFn", "SocialForceParams", "make_social_force",
+           "social_accelerations"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ def make_social_force(params: SocialForceParams | None = None) -> SocialForceFn:
     def step(people: Discs, goals: np.ndarray, speeds: np.ndarray, v_max: np.ndarray,
              robots: Discs, smap: StaticMap, dt: float) -> tuple[np.ndarray, np.ndarray]:
         pos, vel, rad = _checked(people, "people")
+        robot_arrays = _checked(robots, "robots")
         h = pos.shape[0]
         g = np.asarray(goals, dtype=np.float64)
         v0 = np.asarray(speeds, dtype=np.float64).reshape(-1)
@@ -111,7 +113,7 @@ def make_social_force(params: SocialForceParams | None = None) -> SocialForceFn:
             raise InvalidInputError(f"dt must be finite and > 0, got {dt!r}")
         if h == 0:
             return pos.copy(), vel.copy()
-        acc = social_accelerations(p, people, g, v0, robots, smap)
+        acc = _accelerations(p, (pos, vel, rad), robot_arrays, g, v0, smap)
         new_v = vel + acc * dt
         cap = np.minimum(p.max_speed_factor * v0, vm)
         speed = np.hypot(new_v[:, 0], new_v[:, 1])
@@ -125,9 +127,22 @@ def make_social_force(params: SocialForceParams | None = None) -> SocialForceFn:
 
 def social_accelerations(p: SocialForceParams, people: Discs, goals: np.ndarray,
                          speeds: np.ndarray, robots: Discs, smap: StaticMap) -> np.ndarray:
-    """Total force per unit mass on each person, (H, 2) m/s^2 (see the module docstring)."""
-    pos, vel, rad = _checked(people, "people")
-    rpos, rvel, rrad = _checked(robots, "robots")
+    """Total force per unit mass on each person, (H, 2) m/s^2 (see the module docstring).
+
+    goals (H, 2) m, speeds (H,) m/s: desired goal and speed of each person.
+    """
+    return _accelerations(p, _checked(people, "people"), _checked(robots, "robots"),
+                          np.asarray(goals, dtype=np.float64).reshape(-1, 2),
+                          np.asarray(speeds, dtype=np.float64).reshape(-1), smap)
+
+
+_Arrays = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _accelerations(p: SocialForceParams, people: _Arrays, robots: _Arrays, goals: np.ndarray,
+                   speeds: np.ndarray, smap: StaticMap) -> np.ndarray:
+    pos, vel, rad = people
+    rpos, rvel, rrad = robots
     # goal attraction, with the arrival ramp
     to_goal = goals - pos
     dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
