@@ -5,7 +5,8 @@ scenario run in sim_world (or ``--load`` a recording saved with ``--save``), rep
 them through a fresh :class:`agent.perception.Perception` per robot and report, against
 ground truth: velocity RMSE and bias by range and by relative speed, how often a
 moving body is missed (treated static), the false moving-track rate on static walls,
-track latency (scans from first sight to a confirmed moving track) and update time.
+track latency (scans from first sight to a confirmed moving track) and update time
+(CPU time of the thread, so a shared machine does not inflate it).
 
 ``--closed-loop``: each scenario x seed is run with perception on (for every
 velocity mode in ``--variants``) and with every point treated as static (perception
@@ -148,9 +149,10 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
         rid, pose = rec["robot"], rec["pose"]
         observer = f"{rec.get('run', '')}/{rid}"
         ranges = np.asarray(rec["ranges"], dtype=np.float64)
-        t0 = time.perf_counter()
+        # CPU time of this thread: the machine may be shared, and waiting is not cost
+        t0 = time.thread_time_ns()
         m = percs[observer].update(ranges, angles, pose, rec["t"], range_min, range_max)
-        upd_ms.append((time.perf_counter() - t0) * 1e3)
+        upd_ms.append((time.thread_time_ns() - t0) * 1e-6)
         truth = truth_labels(rec, angles, 3.0 * noise + 0.02)
         good = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
         wall = good & (truth < 0)
@@ -215,7 +217,7 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
         "latency_scans": {"episodes": len(lat), "confirmed": len(done),
                           "median": float(np.median(done)) if done else None,
                           "p90": float(np.percentile(done, 90)) if done else None},
-        "update_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
+        "update_cpu_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
                       "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},
         "scans": counts["scans"],
     }
@@ -327,9 +329,9 @@ def _print_closed(r: dict) -> None:
 
 
 def _print_replay(rep: dict) -> None:
-    print(f"scans {rep['scans']}, update ms median {rep['update_ms']['median']:.3f} p90 "
-          f"{rep['update_ms']['p90']:.3f} p99 {rep['update_ms']['p99']:.3f} max "
-          f"{rep['update_ms']['max']:.3f}")
+    u = rep["update_cpu_ms"]
+    print(f"scans {rep['scans']}, update CPU ms median {u['median']:.3f} p90 {u['p90']:.3f} "
+          f"p99 {u['p99']:.3f} max {u['max']:.3f}")
     for title, key in (("range (m)", "velocity_by_range"),
                        ("relative speed (m/s)", "velocity_by_relative_speed"),
                        ("all", "velocity_all")):

@@ -10,6 +10,7 @@ before they reach this module.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,8 @@ from scipy.optimize import linear_sum_assignment
 
 from agent.perception.params import PerceptionParams
 
-__all__ = ["TrackTable", "Tracker", "associate", "cv_predict", "innovation_costs", "kf_update"]
+__all__ = ["TrackTable", "Tracker", "associate", "cv_matrices", "cv_predict", "innovation_costs",
+           "kf_update"]
 
 #: cost given to gated-out pairs; any finite cost above every gate works
 _FORBIDDEN = 1e9
@@ -25,15 +27,22 @@ _FORBIDDEN = 1e9
 _RADIUS_ALPHA = 0.3
 
 
-def cv_predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
-    """Constant-velocity prediction over dt (s): x (T, 4), P (T, 4, 4); q (m^2/s^3)
-    white-acceleration spectral density. Returns new arrays."""
+def cv_matrices(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Transition F (4, 4) and process noise Q (4, 4) of the constant-velocity model over
+    dt (s) with white-acceleration spectral density q (m^2/s^3)."""
     f = np.eye(4)
     f[0, 2] = f[1, 3] = dt
     qm = np.zeros((4, 4))
     qm[0, 0] = qm[1, 1] = q * dt ** 3 / 3.0
     qm[0, 2] = qm[2, 0] = qm[1, 3] = qm[3, 1] = q * dt ** 2 / 2.0
     qm[2, 2] = qm[3, 3] = q * dt
+    return f, qm
+
+
+def cv_predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity prediction over dt (s): x (T, 4), P (T, 4, 4); q (m^2/s^3)
+    white-acceleration spectral density. Returns new arrays."""
+    f, qm = cv_matrices(dt, q)
     return x @ f.T, f @ p @ f.T + qm
 
 
@@ -41,15 +50,16 @@ def kf_update(x: np.ndarray, p: np.ndarray, z: np.ndarray,
               var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position update: x (K, 4), P (K, 4, 4), z (K, 2) m, var (K,) m^2 isotropic noise.
 
-    Joseph form, so P stays symmetric positive definite."""
-    s = p[:, :2, :2] + var[:, None, None] * np.eye(2)
-    gain = np.linalg.solve(s, p[:, :2, :]).transpose(0, 2, 1)  # (K, 4, 2) = P H^T S^-1
-    y = z - x[:, :2]
-    x_new = x + np.einsum("kij,kj->ki", gain, y)
-    ikh = np.repeat(np.eye(4)[None], x.shape[0], axis=0)
-    ikh[:, :, :2] -= gain
-    p_new = ikh @ p @ ikh.transpose(0, 2, 1)
-    p_new += gain @ (var[:, None, None] * np.eye(2)) @ gain.transpose(0, 2, 1)
+    S = P_pp + var I is 2x2, inverted in closed form; P - K S K^T, symmetrised."""
+    a = p[:, 0, 0] + var
+    b = p[:, 0, 1]
+    d = p[:, 1, 1] + var
+    det = a * d - b * b
+    s_inv = np.stack([np.stack([d, -b], axis=1), np.stack([-b, a], axis=1)], axis=1)
+    s_inv /= det[:, None, None]
+    gain = p[:, :, :2] @ s_inv  # (K, 4, 2) = P H^T S^-1
+    x_new = x + np.einsum("kij,kj->ki", gain, z - x[:, :2])
+    p_new = p - gain @ p[:, :2, :]  # K S K^T = K H P
     return x_new, 0.5 * (p_new + p_new.transpose(0, 2, 1))
 
 
@@ -124,6 +134,8 @@ class Tracker:
         self.tracks = TrackTable.empty()
         self.stamp: float | None = None
         self._next_id = 0
+        self._dt = math.nan
+        self._f, self._qm = cv_matrices(0.0, self._q)
 
     def reset(self) -> None:
         self.tracks = TrackTable.empty()
@@ -136,8 +148,10 @@ class Tracker:
             if dt < 0.0 or dt > self._p.max_dt_s:
                 self.tracks = TrackTable.empty()
             elif dt > 0.0 and len(self.tracks):
+                if dt != self._dt:  # scans come at a steady rate: reuse F and Q
+                    self._dt, (self._f, self._qm) = dt, cv_matrices(dt, self._q)
                 t = self.tracks
-                t.x, t.p = cv_predict(t.x, t.p, dt, self._q)
+                t.x, t.p = t.x @ self._f.T, self._f @ t.p @ self._f.T + self._qm
         self.stamp = stamp
 
     def step(self, stamp: float, z: np.ndarray, var: np.ndarray, usable: np.ndarray,
@@ -185,10 +199,10 @@ class Tracker:
         alive = np.where(t.confirmed, stamp - t.last_update <= p.confirmed_max_age_s,
                          t.misses <= p.tentative_max_misses)
         # rows shift when tracks die: remap before births are appended
-        if len(t):
+        if not alive.all():
             new_index = np.cumsum(alive) - 1
             row_of = np.where(row_of >= 0, new_index[np.maximum(row_of, 0)], -1)
-        t = t.select(alive)
+            t = t.select(alive)
         born = np.flatnonzero(usable & (row_of < 0))
         if born.size:
             t = t.append(self._births(stamp, z[born], var[born], radii[born],
