@@ -295,6 +295,11 @@ def _closed_loop_table(args: argparse.Namespace, pparams: PerceptionParams) -> l
                 metrics = dict(result.metrics)
                 metrics["wall_s"] = result.wall_s
                 runs.append(metrics)
+                if not args.json:
+                    print(f"  {name} {label} seed {sc.seed}: success {metrics['success']} "
+                          f"collisions {metrics['n_collisions']} min clear "
+                          f"{metrics['min_clearance_m']} makespan {metrics['makespan_s']} "
+                          f"({result.wall_s:.0f} s)", flush=True)
             clear = [r["min_clearance_m"] for r in runs if r["min_clearance_m"] is not None]
             spans = [r["makespan_s"] for r in runs if r["makespan_s"] is not None]
             rows.append({
