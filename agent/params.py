@@ -25,6 +25,7 @@ else:  # pragma: no cover - exercised on 3.10 only
 
 __all__ = [
     "NavigatorParams",
+    "Policy",
     "VelocityMode",
     "load_params",
     "omega_bound_factor",
@@ -32,6 +33,8 @@ __all__ = [
 ]
 
 VelocityMode = Literal["exact", "speed_only", "direction_only", "worst_case"]
+#: the paper's navigator, or its decoupled baseline (agent.decoupled)
+Policy = Literal["invariant_set", "decoupled"]
 
 # Relative slack when checking explicit gains against the limits, so that gains
 # derived from the same limits elsewhere (and rounded in a TOML file) still pass.
@@ -51,6 +54,7 @@ class NavigatorParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    policy: Policy = "invariant_set"
     r_body: float = Field(0.105, gt=0.0, allow_inf_nan=False)
     # 3 cm: covers 5 cm latency at 0.22 m/s (1.1 cm), mocap/LiDAR noise (~1 cm)
     # and the robot's own discretisation error, while still fitting doorways.

@@ -23,10 +23,10 @@ import numpy as np
 from schemas.messages import AgentStatus, EStop, Goal, LaserScan, PlanInfo, Pose2D, Twist2D
 
 from .errors import InvalidGoalError, InvalidScanError
-from .navigator import Navigator
 from .params import NavigatorParams
 from .perception.pipeline import Perception
 from .planner import PlanResult
+from .policy import make_navigator
 from .pose_buffer import PoseBuffer
 from .scan import ScanInput
 
@@ -57,8 +57,11 @@ class AgentRuntime:
         self.robot_id = robot_id
         self.params = params
         self._clock = clock
-        self.navigator = Navigator(params)
-        self.perception = Perception(params.perception) if params.perception.enabled else None
+        self.navigator = make_navigator(params)
+        # the decoupled baseline reacts to raw points and never reads tracked motion
+        self.perception = (Perception(params.perception)
+                           if params.perception.enabled and params.policy == "invariant_set"
+                           else None)
         self._n_moving = 0
         self.poses = PoseBuffer()
         self.rejected: Counter[str] = Counter()
