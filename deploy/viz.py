@@ -41,7 +41,7 @@ def serve(config: zenoh.Config, keys: KeySpace, port: int, stop: threading.Event
     server = foxglove.start_server(name=f"insetnav {keys.ns}", host=_HOST, port=port,
                                    context=context)
     try:
-        _log.info("Foxglove WebSocket server on ws://%s:%d", _HOST, server.port())
+        _log.info("Foxglove WebSocket server on ws://%s:%d", _HOST, server.port)
         logger = SceneLogger(context, keys, None if scenario is None else scenario.world)
         with open_bus(config, keys) as bus:
             bus.liveliness_token(keys.alive("viz", "foxglove"))
