@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import itertools
 import json
 import math
 import time
@@ -31,8 +30,9 @@ import numpy as np
 
 from agent.errors import InvalidScanError
 from agent.navigator import Navigator
-from agent.params import params_from_mapping
+from agent.params import NavigatorParams, params_from_mapping
 from agent.perception import Perception, PerceptionParams
+from agent.perception.scoring import binned_errors, mode_coverage, truth_labels
 from agent.scan import ScanInput
 from schemas.scenario import Scenario, load_scenario
 from sim_world.build import lidar_spec, world_from_scenario
@@ -40,7 +40,7 @@ from sim_world.build import lidar_spec, world_from_scenario
 from .launcher import agent_params, scenario_path
 from .offline import run_offline
 
-__all__ = ["add_arguments", "evaluate", "record_run", "run", "truth_labels"]
+__all__ = ["add_arguments", "evaluate", "record_run", "run"]
 
 _RANGE_BINS = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0)
 _SPEED_BINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 10.0)
@@ -94,48 +94,10 @@ def record_run(scenario: Scenario, pparams: PerceptionParams) -> list[dict]:
     return records
 
 
-def truth_labels(rec: dict, angles: np.ndarray, tol: float) -> np.ndarray:
-    """(B,) index into rec['ids'] of the body each beam hit, -1 for the static map / none."""
-    pose = rec["pose"]
-    th = pose[2] + angles
-    ux, uy = np.cos(th), np.sin(th)
-    rel = rec["poses"][:, :2] - pose[:2]  # (K, 2)
-    proj = ux[:, None] * rel[None, :, 0] + uy[:, None] * rel[None, :, 1]  # (B, K)
-    c = (rel * rel).sum(axis=1) - rec["radii"] ** 2
-    disc = proj * proj - c[None, :]
-    hit = (disc >= 0.0) & (proj > 0.0) & (c[None, :] > 0.0)
-    t = np.where(hit, proj - np.sqrt(np.where(hit, disc, 0.0)), np.inf)
-    measured = np.asarray(rec["ranges"], dtype=np.float64)[:, None]
-    with np.errstate(invalid="ignore"):
-        gap = np.abs(t - measured)  # inf - inf (no hit, no return) is NaN: not close
-    best = np.where(gap <= tol, gap, np.inf)
-    k = np.argmin(best, axis=1)
-    return np.where(np.isfinite(best[np.arange(best.shape[0]), k]), k, -1)
-
-
-def _binned(rows: list[tuple[float, float, np.ndarray, np.ndarray]], col: int,
-            edges: tuple[float, ...]) -> list[dict]:
-    out = []
-    for lo, hi in itertools.pairwise(edges):
-        sel = [r for r in rows if lo <= r[col] < hi]
-        if not sel:
-            continue
-        err = np.array([r[2] - r[3] for r in sel])
-        true = np.array([r[3] for r in sel])
-        speed = np.hypot(true[:, 0], true[:, 1])
-        est_speed = np.hypot(*np.array([r[2] for r in sel]).T)
-        norm = np.hypot(err[:, 0], err[:, 1])
-        out.append({"lo": lo, "hi": hi, "n": len(sel),
-                    "rmse": float(np.sqrt(np.mean(norm ** 2))),
-                    "p50": float(np.median(norm)), "p95": float(np.percentile(norm, 95)),
-                    "speed_bias": float(np.mean(est_speed - speed)),
-                    "mean_err": [float(x) for x in err.mean(axis=0)]})
-    return out
-
-
 def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_max: float,
              noise: float, pparams: PerceptionParams) -> dict:
     """Replay the records (per robot, in stamp order) and score against their truth."""
+    nav = NavigatorParams()
     percs: dict[str, Perception] = defaultdict(lambda: Perception(pparams))
     rows: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # range, rel speed, est, true
     counts = defaultdict(int)
@@ -145,6 +107,7 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
     last: dict[tuple[str, str], int] = {}
     seen_scans: dict[str, int] = defaultdict(int)
     upd_ms: list[float] = []
+    cover: list[tuple[str, np.ndarray, np.ndarray]] = []  # class, est, true (moving bodies)
     for rec in records:
         rid, pose = rec["robot"], rec["pose"]
         observer = f"{rec.get('run', '')}/{rid}"
@@ -153,7 +116,8 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
         t0 = time.thread_time_ns()
         m = percs[observer].update(ranges, angles, pose, rec["t"], range_min, range_max)
         upd_ms.append((time.thread_time_ns() - t0) * 1e-6)
-        truth = truth_labels(rec, angles, 3.0 * noise + 0.02)
+        truth = truth_labels(pose, ranges, angles, rec["poses"][:, :2], rec["radii"],
+                             3.0 * noise + 0.02)
         good = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
         wall = good & (truth < 0)
         counts["wall_beams"] += int(wall.sum())
@@ -177,8 +141,11 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
             moving = m.moving[on].mean() >= 0.5
             kind = "moving" if moving else "unconfirmed" if m.unconfirmed[on].mean() >= 0.5 \
                 else "static"
+            vs = m.velocities[on & m.moving].mean(axis=0) if moving else np.zeros(2)
+            v_est = np.array([c * vs[0] - s * vs[1], s * vs[0] + c * vs[1]])
             if speed >= _MOVING_MPS:
                 counts[f"moving_body_{kind}"] += 1
+                cover.append((kind, v_est, v_true))
                 key = (observer, body)
                 # a fresh sighting: first ever, or after longer unseen than a track lives
                 if now - last.get(key, -_FRESH_SCANS) >= _FRESH_SCANS:
@@ -190,8 +157,6 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
             elif speed <= _STILL_MPS:
                 counts[f"still_body_{kind}"] += 1
             if moving:
-                vs = m.velocities[on & m.moving].mean(axis=0)
-                v_est = np.array([c * vs[0] - s * vs[1], s * vs[0] + c * vs[1]])
                 dist = float(np.hypot(*(rec["poses"][k, :2] - pose[:2])))
                 rows.append((dist, float(np.hypot(*(v_true - v_self))), v_est, v_true))
     lat = [x for eps in episodes.values() for x in eps]
@@ -200,9 +165,9 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
     scan_minutes = counts["scans"] / (5.0 * 60.0)
     moving_total = sum(counts[f"moving_body_{k}"] for k in ("moving", "unconfirmed", "static"))
     return {
-        "velocity_by_range": _binned(rows, 0, _RANGE_BINS),
-        "velocity_by_relative_speed": _binned(rows, 1, _SPEED_BINS),
-        "velocity_all": _binned(rows, 0, (0.0, 100.0)),
+        "velocity_by_range": binned_errors(rows, 0, _RANGE_BINS),
+        "velocity_by_relative_speed": binned_errors(rows, 1, _SPEED_BINS),
+        "velocity_all": binned_errors(rows, 0, (0.0, 100.0)),
         "moving_body_scans": moving_total,
         "moving_body_fraction": {k: counts[f"moving_body_{k}"] / max(moving_total, 1)
                                  for k in ("moving", "unconfirmed", "static")},
@@ -214,6 +179,7 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
         "scans_with_moving_wall_beam": counts["scans_wall_moving"] / max(counts["scans"], 1),
         "false_wall_tracks_per_robot_minute": len({k for k in wall_tracks if k[1] >= 0})
         / max(scan_minutes, 1e-9),
+        "mode_coverage": mode_coverage(cover, nav.horizon, nav.r_margin, nav.v_max_obstacle),
         "latency_scans": {"episodes": len(lat), "confirmed": len(done),
                           "median": float(np.median(done)) if done else None,
                           "p90": float(np.percentile(done, 90)) if done else None},
@@ -354,6 +320,8 @@ def _print_replay(rep: dict) -> None:
           f"{rep['wall_beam_unconfirmed_rate']:.5f}, scans with a moving wall beam "
           f"{rep['scans_with_moving_wall_beam']:.4f}, false moving wall tracks "
           f"{rep['false_wall_tracks_per_robot_minute']:.2f} per robot-minute")
+    print("planner rule covers the true motion (fraction of moving body-scans): " + ", ".join(
+        f"{k} {v:.3f}" for k, v in rep["mode_coverage"].items()))
     lat = rep["latency_scans"]
     print(f"latency: {lat['confirmed']}/{lat['episodes']} sightings confirmed moving, "
           f"median {lat['median']} p90 {lat['p90']} scans")
