@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_world.errors import InvalidInputError, UnknownBodyError
+from sim_world.fault import ContactLog
 from sim_world.geometry import StaticMap, disc_clearance_to_map
 
 __all__ = ["STATIC", "CollisionEvent", "MetricsAccumulator", "pairwise_clearance"]
@@ -112,6 +113,7 @@ class MetricsAccumulator:
         self._layout_cache: _Layout | None = None
         self._n_reached = 0  # robots that have arrived
         self._n_unseen = 0  # robots with no position yet
+        self.contacts = ContactLog()  # who was at fault, per-human records
         for rid, goal, t in zip(robot_ids, g, tol, strict=True):
             self.add_robot(rid, None if np.any(np.isnan(goal)) else (goal[0], goal[1]), float(t))
 
@@ -190,7 +192,9 @@ class MetricsAccumulator:
         mc = self._min_clearance
         mc[lay.rows] = np.minimum(mc[lay.rows],
                                   np.minimum(pair[lay.body].min(axis=1), static[lay.body]))
-        return self._contacts(t, ids, lay.tracked, pair, static, v)
+        new = self._contacts(t, ids, lay.tracked, pair, static, v)
+        self.contacts.update(t, ids, kinds, p, v, r, [(e.a, e.b) for e in new])
+        return new
 
     def _layout(self, ids: Sequence[str], kinds: Sequence[str]) -> _Layout:
         # only robots get metrics rows; a human sharing a robot's id is still just an obstacle
@@ -316,6 +320,7 @@ class MetricsAccumulator:
             "robots": robots,
             "planner": dict(planner),
             "messages": dict(messages),
+            **self.contacts.to_dict(),
         }
 
 
