@@ -154,11 +154,14 @@ def _usage(watch: _Watch, role: str, warmup_s: float) -> tuple[float, float, flo
         if dt > 0:
             cpu.append((window[-1].cpu_s - window[0].cpu_s) / dt)
         rss.append(float(np.median([s.rss_mb for s in window])))
-        pss.append(float(np.median([s.pss_mb for s in window])))
+        known = [s.pss_mb for s in window if not math.isnan(s.pss_mb)]
+        pss.append(float(np.median(known)) if known else float("nan"))
         threads.append(max(s.threads for s in window))
     if not cpu:
         return float("nan"), float("nan"), float("nan"), 0
-    return float(np.mean(cpu)), float(np.median(rss)), float(np.median(pss)), max(threads)
+    known = [x for x in pss if not math.isnan(x)]
+    pss_mb = float(np.median(known)) if known else float("nan")
+    return float(np.mean(cpu)), float(np.median(rss)), pss_mb, max(threads)
 
 
 def _wait_port(port: int, timeout_s: float) -> bool:
