@@ -248,6 +248,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--port", type=int, default=7447, help="router port on 127.0.0.1")
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key-space prefix")
+    parser.add_argument("--policy", choices=("invariant_set", "decoupled"),
+                        help="navigation policy of every agent (overrides the scenario's "
+                        "[agent] policy; default invariant_set)")
     parser.set_defaults(func=run)
 
 
@@ -265,6 +268,8 @@ def _load(args: argparse.Namespace) -> Scenario:
         update["duration_s"] = args.timeout
     if args.seed is not None:
         update["seed"] = args.seed
+    if args.policy is not None:
+        update["agent"] = {**scenario.agent, "policy": args.policy}
     return scenario.model_copy(update=update) if update else scenario
 
 
