@@ -21,9 +21,10 @@ from schemas.connect import add_connect_args, options_from_args, stop_on_signals
 from schemas.keys import KeySpace
 from schemas.scenario import ScenarioError, load_scenario
 
+from .errors import DeployError
 from .recorder import SceneLogger, bridge
 
-__all__ = ["DEFAULT_PORT", "register", "run", "serve"]
+__all__ = ["DEFAULT_PORT", "VizError", "register", "run", "serve"]
 
 _log = logging.getLogger("insetnav.viz")
 
@@ -33,13 +34,20 @@ _REPUBLISH_S: Final = 1.0
 _EXIT_USAGE: Final = 2
 
 
+class VizError(DeployError):
+    """The WebSocket server could not start (e.g. the port is taken)."""
+
+
 def serve(config: zenoh.Config, keys: KeySpace, port: int, stop: threading.Event, *,
           scenario_file: Path | None = None) -> None:
     """Serve the session's scene on ``ws://127.0.0.1:port`` until ``stop``."""
     scenario = None if scenario_file is None else load_scenario(scenario_file)
     context = foxglove.Context()
-    server = foxglove.start_server(name=f"insetnav {keys.ns}", host=_HOST, port=port,
-                                   context=context)
+    try:
+        server = foxglove.start_server(name=f"insetnav {keys.ns}", host=_HOST, port=port,
+                                       context=context)
+    except RuntimeError as err:  # the SDK's FoxgloveError, e.g. address in use
+        raise VizError(f"cannot serve on {_HOST}:{port}: {err}") from None
     try:
         _log.info("Foxglove WebSocket server on ws://%s:%d", _HOST, server.port)
         logger = SceneLogger(context, keys, None if scenario is None else scenario.world)
@@ -78,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         serve(zenoh_config(options), KeySpace(options.namespace), args.port, stop,
               scenario_file=args.scenario)
-    except zenoh.ZError as err:
+    except (zenoh.ZError, VizError) as err:
         print(f"insetnav viz: {err}")
         return 1
     return 0
