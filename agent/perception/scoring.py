@@ -61,11 +61,20 @@ def binned_errors(rows: list[tuple[float, float, np.ndarray, np.ndarray]], col: 
     return out
 
 
+def _to_segment(q: np.ndarray, e: np.ndarray) -> float:
+    """Distance (m) from point q to the segment from 0 to e."""
+    ee = float(e @ e)
+    s = min(max(float(q @ e) / ee, 0.0), 1.0) if ee > 0.0 else 0.0
+    return float(np.hypot(*(q - s * e)))
+
+
 def mode_coverage(cover: list[tuple[str, np.ndarray, np.ndarray]], horizon: float, margin: float,
                   vmax: float) -> dict[str, float]:
     """Per velocity mode, the fraction of moving body-scans whose true displacement over
-    the planning horizon T lies within the planner margin of what the rule sweeps (then,
-    by convexity, the whole true path does): exact the estimated segment, speed_only a
+    the planning horizon T lies within the planner margin of the set the rule keeps out
+    of the invariant disc (the path starts inside it, so by convexity the whole true path
+    then does; the rule is about positions, not when they are reached): exact the
+    estimated swept segment, speed_only a
     disc of radius |v| T, direction_only the segment at v_max_obstacle along the
     estimate, worst_case a disc of v_max_obstacle T. Unconfirmed bodies always get the
     worst case, missed ones the static rule, as in the planner. cover: (class "moving" |
@@ -81,13 +90,12 @@ def mode_coverage(cover: list[tuple[str, np.ndarray, np.ndarray]], horizon: floa
             elif kind == "unconfirmed" or mode == "worst_case":
                 ok += float(np.hypot(*d)) <= vmax * horizon + margin
             elif mode == "exact":
-                ok += float(np.hypot(*(d - e))) <= margin
+                ok += _to_segment(d, e) <= margin
             elif mode == "speed_only":
                 ok += float(np.hypot(*d)) <= float(np.hypot(*e)) + margin
             else:
                 u = e / max(float(np.hypot(*e)), 1e-12)
-                s = min(max(float(d @ u), 0.0), vmax * horizon)
-                ok += float(np.hypot(*(d - s * u))) <= margin
+                ok += _to_segment(d, vmax * horizon * u) <= margin
         out[mode] = ok / max(len(cover), 1)
     out["static (perception off)"] = sum(float(np.hypot(*(t * horizon))) <= margin
                                          for _, _, t in cover) / max(len(cover), 1)
