@@ -102,19 +102,24 @@ class _Human:
 
 
 def _taken(bus: Bus, human: _Human, wait_s: float) -> str | None:
-    """Why the id cannot be used, or None; also None-checks that a sim is running."""
+    """Why this process cannot join (id taken, no sim within ``wait_s``), or None."""
     keys = bus.keys
+    deadline = time.monotonic() + wait_s
+    while not bus.alive(keys.alive("sim", "*")):
+        if time.monotonic() >= deadline:
+            return f"no sim_world is running in namespace {keys.ns!r}"
+        human.poll(0.2)
     owners = [keys.parse_alive(k) for k in bus.alive(keys.alive_all())]
     roles = sorted({o[0] for o in owners if o is not None and o[1] == human.id})
     if roles:
-        return f"id {human.id!r} is already taken by a running {' and '.join(roles)}"
-    if not bus.alive(keys.alive("sim", "*")):
-        return f"no sim_world is running in namespace {keys.ns!r}"
-    deadline = time.monotonic() + wait_s
-    while not human.bodies and time.monotonic() < deadline:
+        return (f"id {human.id!r} is already taken by a running {' and '.join(roles)}; "
+                "choose another --id")
+    state_deadline = time.monotonic() + 2.0
+    while not human.bodies and time.monotonic() < state_deadline:
         human.poll(0.1)
     if human.id in human.bodies:
-        return f"id {human.id!r} is already a {human.bodies[human.id]} in the world"
+        return (f"id {human.id!r} is already a {human.bodies[human.id]} in the world; "
+                "choose another --id")
     return None
 
 
@@ -163,9 +168,9 @@ def main(config: zenoh.Config, keys: KeySpace, human_id: str, radius: float,
          rate_hz: float, wait_s: float, leave_when_done: bool, stop: threading.Event) -> int:
     with open_bus(config, keys) as bus:
         human = _Human(bus, human_id)
-        problem = _taken(bus, human, min(wait_s, 2.0))
+        problem = _taken(bus, human, wait_s)
         if problem is not None:
-            print(f"insetnav human: {problem}; choose another --id", file=sys.stderr)
+            print(f"insetnav human: {problem}", file=sys.stderr)
             return 1
         request = spawn_request(human_id, radius, spawn)
         queryable = bus.session.declare_queryable(spawn_key(keys, human_id))
