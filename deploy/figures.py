@@ -153,8 +153,9 @@ def draw_trajectories(tracks: dict[str, Track], plans: dict[str, list[PlanInfo]]
                 if here is not None:
                     ax.add_patch(Circle(tuple(here), tr.radius, color="0.5", alpha=0.3, lw=0))
     xmin, ymin, xmax, ymax = smap.bounds
-    ax.set_xlim(xmin, xmax)
-    ax.set_ylim(ymin, ymax)
+    pad = 0.02 * max(xmax - xmin, ymax - ymin)  # walls on the bounds stay visible
+    ax.set_xlim(xmin - pad, xmax + pad)
+    ax.set_ylim(ymin - pad, ymax + pad)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
