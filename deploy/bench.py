@@ -18,6 +18,8 @@ BENCHES: dict[str, str] = {
     "latency": "deploy.bench_latency",
     "crowd": "deploy.bench_crowd",
     "perception": "deploy.bench_perception",
+    "suite": "deploy.bench_suite",
+    "swap": "deploy.bench_swap",
 }
 
 
