@@ -1,0 +1,148 @@
+"""bench suite / bench swap: tiny runs (shape only), seed variants, fault and deadlock rules,
+and the policy choice of ``insetnav up``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.params import load_params
+from deploy import launcher
+from deploy.bench_suite import at_fault, seed_variant, table_one
+from deploy.bench_swap import parse_sizes, swap_rows
+from deploy.cli import build_parser, main
+from schemas.scenario import load_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
+
+
+def test_tiny_suite_writes_both_files_with_every_column(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "suite"
+    code = main(["bench", "suite", "--seeds", "2", "--scenarios", "paper4", "--duration", "2",
+                 "--out", str(out)])
+    assert code == 0
+    doc = json.loads((out / "suite.json").read_text())
+    assert len(doc["runs"]) == 4  # 1 scenario x 2 seeds x 2 policies
+    assert {(r["policy"], r["seed_index"]) for r in doc["runs"]} == {
+        (p, k) for p in ("invariant_set", "decoupled") for k in (0, 1)}
+    assert [(s["scenario"], s["policy"]) for s in doc["summary"]] == [
+        ("paper4", "invariant_set"), ("paper4", "decoupled")]
+    keys = {"success_rate", "collisions", "at_fault", "makespan_s", "mean_time_to_goal_s",
+            "mean_path_length_m", "mean_curvature", "min_clearance_m", "compute_ms_median",
+            "compute_ms_p99", "runs", "reached_rate"}
+    assert all(keys <= set(s) for s in doc["summary"])
+    assert all(s["runs"] == 2 for s in doc["summary"])
+    # Table I: one row per agent of each seed, both policies side by side
+    assert len(doc["table1"]) == 2 * 4
+    assert {r["seed"] for r in doc["table1"]} == {11, 12}
+    for r in doc["table1"]:
+        assert r["difference_m"] == pytest.approx(
+            r["path_length_proposed_m"] - r["path_length_decoupled_m"])
+    md = (out / "suite.md").read_text()
+    assert "| paper4 | invariant_set | 2 |" in md and "| paper4 | decoupled | 2 |" in md
+    assert "Table I" in md and "in-process" in md
+
+
+def test_tiny_swap_writes_one_row_per_size_and_policy(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "swap"
+    code = main(["bench", "swap", "--n", "2,3", "--duration", "2", "--out", str(out),
+                 "--policies", "invariant_set", "decoupled"])
+    assert code == 0
+    doc = json.loads((out / "swap.json").read_text())
+    assert [(r["n"], r["policy"]) for r in doc["rows"]] == [
+        (2, "invariant_set"), (2, "decoupled"), (3, "invariant_set"), (3, "decoupled")]
+    # 2 s is too short for anyone to arrive: every robot of a contact-free run is deadlocked
+    for row in doc["rows"]:
+        if row["collisions"] == 0:
+            assert row["deadlocked_robots"] == row["n"]
+    assert "| 3 | decoupled |" in (out / "swap.md").read_text()
+
+
+def test_bad_options_exit_2(capsys) -> None:
+    assert main(["bench", "swap", "--n", "4,x"]) == 2
+    assert main(["bench", "suite", "--seeds", "0"]) == 2
+    assert main(["bench", "suite", "--scenarios", "no_such_scenario"]) == 2
+
+
+def test_random_scenarios_redraw_and_fixed_ones_jitter_their_starts() -> None:
+    paper4 = load_scenario(SCENARIOS / "paper4.toml")
+    assert seed_variant(paper4, 0) is paper4
+    other = seed_variant(paper4, 1)
+    assert other.seed == paper4.seed + 1
+    assert [r.goal for r in other.robots] != [r.goal for r in paper4.robots]
+    crossing = load_scenario(SCENARIOS / "crossing.toml")
+    moved = seed_variant(crossing, 2)
+    a = np.array([r.start for r in crossing.robots])
+    b = np.array([r.start for r in moved.robots])
+    assert [r.goal for r in moved.robots] == [r.goal for r in crossing.robots]
+    assert 0 < np.max(np.abs(b[:, :2] - a[:, :2])) <= 0.02
+    assert 0 < np.max(np.abs(b[:, 2] - a[:, 2])) <= 0.1
+    assert seed_variant(crossing, 2) == moved  # from the seed, reproducibly
+
+
+def test_only_contacts_without_people_are_blamed_on_robots() -> None:
+    contacts = [{"a": "r1", "b": "r2"}, {"a": "r1", "b": "static"}, {"a": "r3", "b": "h1"},
+                {"a": "h2", "b": "r1"}]
+    assert at_fault(contacts, {"h1", "h2"}) == 2
+    assert at_fault(contacts, set()) == 4
+
+
+def _run(policy: str, seed: int, n: int, reached: int, contacts: int = 0,
+         humans: int = 0, stalled: int = 0) -> dict:
+    robots = {f"r{i}": {"reached": i < reached, "path_length_m": 1.0 + i + (policy == "decoupled"),
+                        "mean_curvature": 2.0 * i} for i in range(n)}
+    return {"scenario": "x", "policy": policy, "seed": seed, "n_robots": n, "n_humans": humans,
+            "n_reached": reached, "n_collisions": contacts,
+            "success": reached == n and not contacts,
+            "makespan_s": 10.0 if reached == n else None, "robots": robots,
+            "statuses": {"ok": 10, "stalled": stalled}, "wall_s": 1.0}
+
+
+def test_table_one_pairs_the_same_seed_and_skips_people_and_other_sizes() -> None:
+    runs = [_run("invariant_set", 1, 4, 4), _run("decoupled", 1, 4, 4),
+            _run("decoupled", 2, 4, 4),  # no proposed run to pair with
+            _run("invariant_set", 3, 4, 4, humans=1), _run("decoupled", 3, 4, 4, humans=1),
+            _run("invariant_set", 4, 5, 5), _run("decoupled", 4, 5, 5)]
+    rows = table_one(runs)
+    assert [(r["seed"], r["robot"]) for r in rows] == [(1, f"r{i}") for i in range(4)]
+    assert all(r["difference_m"] == -1.0 for r in rows)
+
+
+def test_swap_rows_count_deadlocks_only_in_contact_free_runs() -> None:
+    runs = [_run("invariant_set", 0, 8, 6, stalled=5), _run("invariant_set", 1, 8, 8),
+            _run("invariant_set", 2, 8, 7, contacts=1)]
+    (row,) = swap_rows(runs, scan_rate_hz=5.0)
+    assert row["deadlocked_robots"] == 2 and row["runs_with_deadlock"] == 1
+    assert row["stalled_plans"] == 5 and row["fallback_robot_s"] == 1.0
+    assert row["runs_with_fallback"] == 1 and row["runs_with_fallback_all_arrived"] == 0
+    assert row["success_rate"] == pytest.approx(1 / 3)
+
+
+def test_parse_sizes() -> None:
+    assert parse_sizes("4, 8,16") == [4, 8, 16]
+    for bad in ("", "0,4", "a"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse_sizes(bad)
+
+
+@pytest.mark.parametrize(("table", "flag", "want"), [
+    (None, None, "invariant_set"), ("decoupled", None, "decoupled"),
+    ("decoupled", "invariant_set", "invariant_set"), (None, "decoupled", "decoupled")])
+def test_up_policy_flag_wins_over_the_agent_table(tmp_path: Path, table, flag, want) -> None:
+    text = (SCENARIOS / "crossing.toml").read_text()
+    if table is not None:
+        text = text.replace('[agent]\n', f'[agent]\npolicy = "{table}"\n')
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    argv = ["up", str(path)] + ([] if flag is None else ["--policy", flag])
+    args = build_parser("up").parse_args(argv)
+    scenario = launcher._load(args)
+    launcher.prepare_run(scenario, tmp_path / "run")
+    for robot in scenario.robots:
+        assert launcher.agent_params(scenario, robot).get("policy", "invariant_set") == want
+        # what the agent process reads
+        assert load_params(tmp_path / "run" / "params" / f"{robot.id}.toml").policy == want
