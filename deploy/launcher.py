@@ -75,6 +75,7 @@ class RunPlan:
     namespace: str
     headless: bool
     wall_timeout_s: float
+    record: bool = True
 
 
 def prepare_run(scenario: Scenario, out_dir: Path) -> Path:
@@ -128,6 +129,8 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
             gx, gy = (float(v) for v in goals[robot.id])
             goal_pubs[robot.id].put(Goal(stamp=0.0, x=gx, y=gy, tolerance=tolerance))
         try:
+            if plan.record:
+                _start_recorder(group, bus, plan.out_dir, scenario_file, connect)
             group.start("mocap_bridge", insetnav_argv("mocap", "--source", "sim", *connect))
             for robot in scenario.robots:
                 group.start(f"agent_{robot.id}", insetnav_argv(
@@ -141,9 +144,45 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
             group.stop(["sim_world"], timeout_s=10.0)
             group.stop([n for n in group.children if n.startswith("agent_")])
             _drain(inbox, view, compute_ms, settle_s=0.5)
+            group.stop(["recorder"], timeout_s=30.0)  # flushes and closes run.mcap
             group.shutdown()
             bus.close()
-    return _write_metrics(plan, view, compute_ms, outcome)
+    code = _write_metrics(plan, view, compute_ms, outcome)
+    if plan.record and (plan.out_dir / RECORDING).exists():
+        _report(plan.out_dir)
+    return code
+
+
+#: the recording in a run folder
+RECORDING = "run.mcap"
+
+
+def _start_recorder(group: ProcessGroup, bus: Bus, out_dir: Path, scenario_file: Path,
+                    connect: list[str], timeout_s: float = 30.0) -> None:
+    """Start ``insetnav record`` and wait until it listens, so the run is recorded whole."""
+    group.start("recorder", insetnav_argv("record", "--out", str(out_dir / RECORDING),
+                                          "--scenario", str(scenario_file), "--force",
+                                          *connect))
+    token = bus.keys.alive("recorder", "mcap")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not group.failed():
+        if bus.alive(token, timeout_s=0.5):
+            return
+        time.sleep(0.1)
+    print("insetnav up: the recorder did not come up; running without a recording",
+          file=sys.stderr)
+
+
+def _report(out_dir: Path) -> None:
+    """Figures of the run (trajectories, x-y-t, clearance, planner) from its recording."""
+    from .report import ReportError, report_run  # matplotlib only when there is a report
+
+    try:
+        written = report_run(out_dir)
+    except (ReportError, OSError, ValueError) as err:
+        print(f"insetnav up: no figures: {err}", file=sys.stderr)
+        return
+    print("figures: " + ", ".join(p.name for p in written if p.suffix == ".png"))
 
 
 def _goal_text(robot: RobotConfig) -> tuple[str, str]:
@@ -242,6 +281,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"scenario file or ready scenario name (default {DEFAULT_SCENARIO})")
     parser.add_argument("--agents", type=int, metavar="N", help="a circle swap of N robots")
     parser.add_argument("--headless", action="store_true", help="no live dashboard")
+    parser.add_argument("--no-record", dest="record", action="store_false",
+                        help="no run.mcap recording and no figures")
     parser.add_argument("--lockstep", action="store_true", help="deterministic lockstep mode")
     parser.add_argument("--out", type=Path, help="run folder (default runs/NAME-TIME)")
     parser.add_argument("--timeout", type=float, metavar="S", help="give up after S s sim time")
@@ -287,7 +328,8 @@ def run(args: argparse.Namespace) -> int:
     out_dir = args.out or Path("runs") / f"{scenario.name}-{datetime.now():%Y%m%d-%H%M%S}"
     # Lockstep may run slower than real time when the machine is loaded; allow for it.
     wall_timeout = scenario.duration_s * (6.0 if scenario.lockstep else 1.5) + 60.0
-    plan = RunPlan(scenario, out_dir, args.port, args.namespace, args.headless, wall_timeout)
+    plan = RunPlan(scenario, out_dir, args.port, args.namespace, args.headless, wall_timeout,
+                   record=args.record)
     stop = threading.Event()
     stop_on_signals(stop)
     return run_session(plan, stop)

@@ -61,7 +61,7 @@ def test_three_agents_in_lockstep_arrive_and_reproduce_exactly(tmp_path: Path):
     runs = []
     for name in ("a", "b"):
         out = tmp_path / name
-        result = _up([str(scenario), "--headless", "--out", str(out),
+        result = _up([str(scenario), "--headless", "--no-record", "--out", str(out),
                       "--port", str(free_port())])
         assert result.returncode == 0, result.stdout + result.stderr
         metrics = json.loads((out / "metrics.json").read_text())
@@ -93,6 +93,10 @@ def test_swap8_lockstep_run_exits_zero_with_valid_metrics(tmp_path: Path):
     assert set(metrics["planner"]) == {"plans", "compute_ms_median", "compute_ms_p99",
                                        "deadline_misses"}
     assert (out / "logs" / "agent_r1.log").exists()
+    # recorded by default, and the figures made from the recording
+    assert (out / "run.mcap").stat().st_size > 100_000
+    for figure in ("trajectories.png", "trajectories_xyt.png", "clearance.png", "planner.png"):
+        assert (out / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", figure
 
 
 def _wait_status(bus: Bus, robot_id: str, timeout_s: float) -> AgentStatus | None:
