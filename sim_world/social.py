@@ -14,11 +14,14 @@ people, robots and walls around it (semi-implicit Euler on ``dv/dt = f``, per un
   Robots are repulsors like people (people treat a robot as another walker); robots feel
   nothing from this model.
 * **walls and static obstacles** (Helbing & Molnar 1995): ``(U0/R) exp(-d/R)`` along the
-  normal from the nearest point of every segment and circle.
+  normal from the nearest point of every segment and circle, d measured from the person's
+  centre as in the paper (with the body's radius on top, walls would squeeze a corridor's
+  people into each other).
 * **body contact** (Helbing, Farkas & Vicsek 2000, Nature 407:487): ``k/m * overlap`` along
   the normal when discs overlap a person, robot or obstacle.
 
-``d`` is always the surface-to-surface distance: our people and robots are discs, not points.
+Between people and robots ``d`` is the surface-to-surface distance: they are discs here, and
+Moussaid's point-pedestrian range would let them bump at walking speed.
 Speeds are capped at ``max_speed_factor * v0_i`` (Helbing & Molnar: 1.3) and at each
 person's ``v_max`` (sim_world's human speed limit).
 """
@@ -222,9 +225,10 @@ def _static_forces(p: SocialForceParams, pos: np.ndarray, rad: np.ndarray,
         dist = np.where(inside, -dist, dist)
     safe = np.where(np.abs(dist) > 0.0, np.abs(dist), 1.0)
     nx, ny = wx / safe, wy / safe
-    d = dist - rad[:, None]
-    mag = p.wall_u0 / p.wall_r * np.exp(-np.maximum(d, 0.0) / p.wall_r)
-    mag += p.contact_k * np.maximum(-d, 0.0)
+    # Helbing & Molnar measure from the person's centre (their pedestrians are points); the
+    # body only matters for contact
+    mag = p.wall_u0 / p.wall_r * np.exp(-np.maximum(dist, 0.0) / p.wall_r)
+    mag += p.contact_k * np.maximum(rad[:, None] - dist, 0.0)
     mag = np.where(np.abs(dist) > 0.0, mag, 0.0)
     return np.stack([(mag * nx).sum(axis=1), (mag * ny).sum(axis=1)], axis=1)
 

@@ -22,19 +22,20 @@ def alone(pos, vel, r=0.25) -> Discs:
 
 
 def wall_potential(point, smap, r) -> tuple[float, float]:
-    """Helbing & Molnar's U0 exp(-d/R) summed over obstacles, with d found by dense sampling
-    of every segment and circle (no closed form); and the smallest d (surface distance)."""
+    """Helbing & Molnar's U0 exp(-d/R) summed over obstacles, d the distance from the centre
+    found by dense sampling of every segment and circle (no closed form); and the smallest
+    surface distance d - r."""
     total, nearest = 0.0, math.inf
     s = np.linspace(0.0, 1.0, 20001)
     for x1, y1, x2, y2 in smap.segments:
         pts = np.column_stack([x1 + s * (x2 - x1), y1 + s * (y2 - y1)])
         d = np.min(np.hypot(pts[:, 0] - point[0], pts[:, 1] - point[1]))
-        total += P.wall_u0 * math.exp(-(d - r) / P.wall_r)
+        total += P.wall_u0 * math.exp(-d / P.wall_r)
         nearest = min(nearest, d - r)
     a = np.linspace(0.0, 2 * np.pi, 20001)
     for cx, cy, cr in smap.circles:
         d = np.min(np.hypot(cx + cr * np.cos(a) - point[0], cy + cr * np.sin(a) - point[1]))
-        total += P.wall_u0 * math.exp(-(d - r) / P.wall_r)
+        total += P.wall_u0 * math.exp(-d / P.wall_r)
         nearest = min(nearest, d - r)
     return total, nearest
 
