@@ -1,6 +1,7 @@
 """People in the loop: a scripted human process joins a lockstep session mid-run, walks
 through three agents, shows up in their scans, and vanishes when killed; duplicate ids are
-refused without disturbing anyone."""
+refused without disturbing anyone. Also the sim's per-robot e-stop, the lab's second line of
+defence against a robot that keeps driving toward a person."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import pytest
 
 from schemas.bus import Bus, Inbox
 from schemas.keys import KeySpace
-from schemas.messages import LaserScan, SimEvent, WorldState
+from schemas.messages import EStop, LaserScan, SimEvent, Twist2D, WorldState
 
 from .conftest import REPO
 
@@ -216,4 +217,58 @@ def test_duplicate_ids_are_refused_and_disturb_nothing(tmp_path, router, childre
     assert all([x.id for x in s.bodies].count("h1") <= 1 for s in watch.states)
     assert not any(e.kind == "left" and e.a in ("h1", "r2") for e in watch.events)
     assert children.procs["h1"].poll() is None
+    bus.close()
+
+
+TWO_ROBOTS = """
+name = "estop"
+duration_s = 600
+[world]
+bounds = [-4.0, -4.0, 4.0, 4.0]
+[[robots]]
+id = "r1"
+start = [-3.0, -1.0, 0.0]
+goal = [3.0, -1.0]
+[[robots]]
+id = "r2"
+start = [-3.0, 1.0, 0.0]
+goal = [3.0, 1.0]
+"""
+
+
+def test_per_robot_estop_stops_that_robot_in_the_sim_while_engaged(tmp_path, router,
+                                                                    children):
+    """The sim's own e-stop (second line of defence): commands keep coming for both robots,
+    yet r1 stands from the moment its e-stop is engaged until it is released."""
+    endpoint, session = router
+    scenario = tmp_path / "estop.toml"
+    scenario.write_text(TWO_ROBOTS)
+    children.start("sim", "sim", str(scenario), "--connect", endpoint, "--namespace", NS)
+    bus = Bus(session, KeySpace(NS))
+    watch = Watch(bus)
+    cmd = {rid: bus.publisher(bus.keys.robot_cmd_vel(rid), Twist2D) for rid in ("r1", "r2")}
+    estop = bus.latched_publisher(bus.keys.robot_estop("r1"), EStop)
+
+    def drive_for(seconds: float) -> list[dict[str, float]]:
+        """Command both robots at 0.2 m/s at 20 Hz; the speeds seen in the sim states."""
+        speeds = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            for pub in cmd.values():
+                pub.put(Twist2D(stamp=0.0, v=0.2, omega=0.0))
+            n = len(watch.states)
+            watch.until(lambda: False, 0.05)
+            speeds += [{b.id: b.v for b in s.bodies} for s in watch.states[n:]]
+        return speeds
+
+    assert watch.until(lambda: watch.t() > 0.0, 30), children.log("sim")
+    moving = drive_for(2.0)
+    assert moving[-1] == {"r1": pytest.approx(0.2), "r2": pytest.approx(0.2)}
+    estop.put(EStop(stamp=0.0, engaged=True, reason="test"))
+    stopped = drive_for(2.0)
+    late = stopped[len(stopped) // 4:]  # after the e-stop had time to arrive
+    assert late and all(s["r1"] == 0.0 and s["r2"] == pytest.approx(0.2) for s in late)
+    estop.put(EStop(stamp=0.0, engaged=False))
+    again = drive_for(2.0)
+    assert again[-1]["r1"] == pytest.approx(0.2)
     bus.close()
