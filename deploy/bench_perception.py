@@ -46,6 +46,7 @@ _RANGE_BINS = (0.0, 1.0, 2.0, 3.0, 5.0, 8.0)
 _SPEED_BINS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 10.0)
 _MOVING_MPS = 0.1  # a body this fast or faster is moving in the ground truth
 _STILL_MPS = 0.02
+_NEAR_M = 1.5  # centre distance below which a neighbour can limit the robot's next set
 _FRESH_SCANS = 6  # unseen this long (1.2 s at 5 Hz), the tracker has forgotten the body
 
 
@@ -108,6 +109,7 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
     seen_scans: dict[str, int] = defaultdict(int)
     upd_ms: list[float] = []
     cover: list[tuple[str, np.ndarray, np.ndarray]] = []  # class, est, true (moving bodies)
+    near: list[bool] = []  # the body is within _NEAR_M: where the constraint can bind
     for rec in records:
         rid, pose = rec["robot"], rec["pose"]
         observer = f"{rec.get('run', '')}/{rid}"
@@ -146,6 +148,7 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
             if speed >= _MOVING_MPS:
                 counts[f"moving_body_{kind}"] += 1
                 cover.append((kind, v_est, v_true))
+                near.append(float(np.hypot(*(rec["poses"][k, :2] - pose[:2]))) < _NEAR_M)
                 key = (observer, body)
                 # a fresh sighting: first ever, or after longer unseen than a track lives
                 if now - last.get(key, -_FRESH_SCANS) >= _FRESH_SCANS:
@@ -180,6 +183,8 @@ def evaluate(records: list[dict], angles: np.ndarray, range_min: float, range_ma
         "false_wall_tracks_per_robot_minute": len({k for k in wall_tracks if k[1] >= 0})
         / max(scan_minutes, 1e-9),
         "mode_coverage": mode_coverage(cover, nav.horizon, nav.r_margin, nav.v_max_obstacle),
+        "mode_coverage_near": mode_coverage([c for c, ok in zip(cover, near, strict=True) if ok],
+                                            nav.horizon, nav.r_margin, nav.v_max_obstacle),
         "latency_scans": {"episodes": len(lat), "confirmed": len(done),
                           "median": float(np.median(done)) if done else None,
                           "p90": float(np.percentile(done, 90)) if done else None},
@@ -320,8 +325,9 @@ def _print_replay(rep: dict) -> None:
           f"{rep['wall_beam_unconfirmed_rate']:.5f}, scans with a moving wall beam "
           f"{rep['scans_with_moving_wall_beam']:.4f}, false moving wall tracks "
           f"{rep['false_wall_tracks_per_robot_minute']:.2f} per robot-minute")
-    print("planner rule covers the true motion (fraction of moving body-scans): " + ", ".join(
-        f"{k} {v:.3f}" for k, v in rep["mode_coverage"].items()))
+    for key, what in (("mode_coverage", "all"), ("mode_coverage_near", f"< {_NEAR_M} m")):
+        print(f"planner rule covers the true motion ({what} moving body-scans): " + ", ".join(
+            f"{k} {v:.3f}" for k, v in rep[key].items()))
     lat = rep["latency_scans"]
     print(f"latency: {lat['confirmed']}/{lat['episodes']} sightings confirmed moving, "
           f"median {lat['median']} p90 {lat['p90']} scans")
