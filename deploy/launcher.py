@@ -269,10 +269,14 @@ def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcom
     robots = metrics["robots"]
     arrived = sum(1 for r in robots.values() if r["reached"])
     print(f"{plan.scenario.name}: {arrived}/{len(robots)} arrived, "
-          f"{metrics['n_collisions']} collisions, makespan {metrics['makespan_s']} s, "
+          f"{metrics['n_collisions']} collisions, makespan {_seconds(metrics['makespan_s'])}, "
           f"min clearance {metrics['min_clearance_m']:.3f} m, "
           f"plan {metrics['planner']['compute_ms_median']:.2f} ms median -> {plan.out_dir}")
     return 0 if metrics["success"] and outcome == "finished" else 1
+
+
+def _seconds(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f} s"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
