@@ -50,7 +50,7 @@ __all__ = [
 
 #: the scenario suite, in the order of the tables
 SUITE = ("paper4", "paper5", "paper8", "paper10", "reshuffle5", "swap8", "swap16",
-         "crossing", "doorway", "humans_crossing")
+         "crossing", "doorway", "humans_crossing", "human_crossing", "lobby")
 POLICIES = ("invariant_set", "decoupled")
 #: start perturbation of fixed-layout scenarios for seeds k > 0 (m, rad)
 _JITTER_M, _JITTER_RAD = 0.02, 0.1
