@@ -279,7 +279,10 @@ def _run(seed: int) -> None:
     assert new.robot_ids == old.robot_ids
     assert [new.reached(r) for r in new.robot_ids] == [old.reached(r) for r in old.robot_ids]
     assert new.collisions == old.collisions
-    assert new.to_dict({"p": 1}, {"m": 2}) == old.to_dict({"p": 1}, {"m": 2})
+    old_doc = old.to_dict({"p": 1}, {"m": 2})
+    new_doc = new.to_dict({"p": 1}, {"m": 2})
+    # the document has grown since (fault labels); what the old one had must be unchanged
+    assert {k: new_doc[k] for k in old_doc} == old_doc
 
 
 @settings(max_examples=80, deadline=None)
