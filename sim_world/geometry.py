@@ -99,14 +99,17 @@ def disc_clearance_to_map(positions: np.ndarray, radii: np.ndarray, smap: Static
     r = np.asarray(radii, dtype=np.float64).reshape(-1)
     if r.shape[0] != p.shape[0]:
         raise InvalidInputError(f"radii has {r.shape[0]} entries for {p.shape[0]} positions")
-    best = np.full(p.shape[0], np.inf)
+    parts = []
     if smap.circles.shape[0]:
         c = smap.circles
         dx = p[:, None, 0] - c[None, :, 0]
         dy = p[:, None, 1] - c[None, :, 1]
-        best = np.minimum(best, (np.sqrt(dx * dx + dy * dy) - c[None, :, 2]).min(axis=1))
+        parts.append((np.sqrt(dx * dx + dy * dy) - c[None, :, 2]).min(axis=1))
     if smap.segments.shape[0]:
-        best = np.minimum(best, point_segment_distance(p, smap.segments).min(axis=1))
+        parts.append(point_segment_distance(p, smap.segments).min(axis=1))
+    if not parts:
+        return np.full(p.shape[0], np.inf)
+    best = parts[0] if len(parts) == 1 else np.minimum(parts[0], parts[1])
     return best - r
 
 
