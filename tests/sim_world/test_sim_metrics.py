@@ -160,7 +160,11 @@ def test_arrival_success_makespan_and_document():
         "robots",
         "planner",
         "messages",
+        "n_robot_at_fault_collisions",
+        "n_human_at_fault_collisions",
+        "humans",
     ]
+    assert d["n_robot_at_fault_collisions"] == 0 and d["humans"] == {}
     assert d["scenario"] == "swap" and d["seed"] == 9
     assert d["success"] is True and d["n_collisions"] == 0 and d["collisions"] == []
     assert d["robots"]["r1"]["time_to_goal_s"] == pytest.approx(5.0)
