@@ -47,7 +47,8 @@ def test_proc_sample_of_this_process() -> None:
     assert before is not None and after is not None
     # CPU in clock ticks (10 ms): at least the 0.3 s burnt, give or take a tick
     assert after.cpu_s - before.cpu_s >= 0.3 - 0.02
-    assert after.threads >= before.threads + 1
+    # this thread and the gate thread at least (others of the test run may come and go)
+    assert after.threads >= 2 and before.threads >= 1
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
     assert 1.0 < after.rss_mb <= peak_mb + 1.0
     assert after.pss_mb <= after.rss_mb + 1e-9
