@@ -173,7 +173,7 @@ def avoid(points: np.ndarray, v: float, omega: float, desired: float, goal_dista
     if not free.any():
         free = travel > gains.stop_m
     if free.any():
-        offset = headings[free] - desired
+        offset = np.remainder(headings[free] - desired + np.pi, 2.0 * np.pi) - np.pi
         cost = np.abs(offset) + np.where(offset * side < 0.0, gains.hysteresis_rad, 0.0)
         heading = float(headings[free][np.argmin(cost)])
     else:

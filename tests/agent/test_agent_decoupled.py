@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from agent_test_helpers import clearance_to_world, ray_cast
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from agent.decoupled import (
@@ -125,6 +125,41 @@ def test_avoid_keeps_limits_and_never_drives_into_what_is_close_ahead(
     elif ahead < GAINS.slow_m:
         span = GAINS.slow_m - GAINS.stop_m
         assert v_out <= P.v_max * (ahead + 1e-3 - GAINS.stop_m) / span + 1e-12
+
+
+near_cloud = st.lists(st.tuples(st.floats(0.15, 0.7), st.floats(-math.pi, math.pi)),
+                     min_size=2, max_size=16).map(
+    lambda xs: np.array([[r * math.cos(a), r * math.sin(a)] for r, a in xs]))
+
+
+@settings(max_examples=40, deadline=None)
+@given(near_cloud, st.floats(-0.3, 0.3), st.sampled_from([-1.0, 1.0]))
+def test_avoid_steers_to_the_nearest_free_heading_by_angle(points, offset, side) -> None:
+    """Against marched free travel and angles compared on the circle (not as numbers)."""
+    # aim close to the first point, so that the desired bearing is usually blocked
+    desired = math.remainder(math.atan2(points[0, 1], points[0, 0]) + offset, 2 * math.pi)
+    width = P.r_body + GAINS.corridor_m
+    n = round(math.pi / GAINS.heading_step_rad)
+    headings = [k * math.pi / n for k in range(-n, n + 1)]
+    travel = [_brute_travel(points, h, width, step=1e-3, reach=3.5) for h in headings]
+    near_edge = [abs(t - GAINS.slow_m) < 2e-3 or abs(t - GAINS.stop_m) < 2e-3
+                 for t in travel]
+    assume(not any(near_edge))
+    along = _brute_travel(points, desired, width, step=1e-3, reach=3.5)
+    assume(abs(along - GAINS.slow_m) > 2e-3 and along < GAINS.slow_m)
+    free = [h for h, t in zip(headings, travel, strict=True) if t >= GAINS.slow_m]
+    free = free or [h for h, t in zip(headings, travel, strict=True) if t > GAINS.stop_m]
+    assume(free)
+
+    def cost(h: float) -> float:
+        gap = math.atan2(math.sin(h - desired), math.cos(h - desired))
+        return abs(gap) + (GAINS.hysteresis_rad if gap * side < 0 else 0.0)
+
+    best = min(cost(h) for h in free)
+    chosen = [h for h in free if cost(h) <= best + 1e-9]
+    _, omega = avoid(points, 0.1, 0.0, desired, 5.0, P.r_body, P.v_max, P.w_max, GAINS, side)
+    want = {float(np.clip(GAINS.k_heading * h, -P.w_max, P.w_max)) for h in chosen}
+    assert any(omega == pytest.approx(w, abs=1e-9) for w in want)
 
 
 def test_avoid_leaves_the_command_alone_when_the_way_is_free() -> None:
