@@ -4,12 +4,9 @@ Publishes each robot's LaserScan on ``NS/robot/ID/scan``, mocap frames of all
 bodies on ``NS/mocap/frame``, ground truth on ``NS/sim/state``, events and a
 clock; applies ``NS/robot/*/cmd_vel`` and ``NS/human/*/cmd_vel``.
 
-People join and leave: a liveliness token ``NS/alive/human/ID`` appearing adds a teleoperated
-human body at the pose its process answers on ``NS/human/ID/spawn`` (else the scenario's
-teleop slot, else a free spot near the edge); the token going away (quit or killed) removes
-it. An id already used by a body or a live agent is refused (SimEvent ``left`` with a
-``refused:`` detail), never added twice. Human commands apply as they arrive, also in
-lockstep (people do not answer the lockstep).
+People join and leave through liveliness tokens ``NS/alive/human/ID`` (see
+:mod:`sim_world.people`). Human commands apply as they arrive, also in lockstep
+(people do not answer the lockstep).
 
 E-stops: ``NS/estop`` and ``NS/robot/ID/estop`` (latched) zero the robots' commands at once
 and while engaged, a second line of defence behind the agents' own e-stop handling.
@@ -28,16 +25,13 @@ import json
 import logging
 import threading
 import time
-from collections import deque
 from pathlib import Path
 
 import numpy as np
 import zenoh
 
-from schemas.bus import Bus, Inbox, LivelinessEvent, Received, open_bus
-from schemas.codec import decode
+from schemas.bus import Bus, Inbox, Received, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
-from schemas.errors import DecodeError
 from schemas.keys import KeySpace
 from schemas.messages import (
     BodyState,
@@ -51,49 +45,16 @@ from schemas.messages import (
     Twist2D,
     WorldState,
 )
-from schemas.scenario import HumanConfig, Scenario, ScenarioError, load_scenario
+from schemas.scenario import Scenario, ScenarioError, load_scenario
 
-from .build import HUMAN_W_MAX, lidar_spec, world_from_scenario
+from .build import lidar_spec, world_from_scenario
 from .errors import SimError
-from .teleop import DEFAULT_HUMAN_RADIUS_M, read_spawn_request, spawn_key
-from .world import BodySpec, World
+from .people import Liveness, People
+from .world import World
 
 __all__ = ["main", "register", "run"]
 
 _log = logging.getLogger("insetnav.sim")
-
-
-class _Liveness:
-    """Agents alive now, and human joins/leaves in arrival order, from zenoh's liveliness
-    callback (which only records them: the loop acts on them)."""
-
-    def __init__(self, keys: KeySpace, inbox: Inbox) -> None:
-        self._keys = keys
-        self._inbox = inbox
-        self._lock = threading.Lock()
-        self.agents: set[str] = set()
-        self._human_events: deque[tuple[str, bool]] = deque()
-
-    def on_event(self, event: LivelinessEvent) -> None:
-        parsed = self._keys.parse_alive(event.key)
-        if parsed is None or parsed[0] not in ("agent", "human"):
-            return
-        with self._lock:
-            if parsed[0] == "agent":
-                (self.agents.add if event.alive else self.agents.discard)(parsed[1])
-            else:
-                self._human_events.append((parsed[1], event.alive))
-        self._inbox.notify()
-
-    def snapshot(self) -> set[str]:
-        with self._lock:
-            return set(self.agents)
-
-    def take_human_events(self) -> list[tuple[str, bool]]:
-        with self._lock:
-            out = list(self._human_events)
-            self._human_events.clear()
-        return out
 
 
 class SimNode:
@@ -108,14 +69,10 @@ class SimNode:
         self.lockstep = lockstep
         self.out_dir = out_dir
         self.inbox = Inbox()
-        self.live = _Liveness(self.keys, self.inbox)
+        self.live = Liveness(self.keys, self.inbox)
         self.robot_ids = [r.id for r in scenario.robots]
         self.estopped = False
         self.robot_estops: set[str] = set()
-        self.teleop: set[str] = set()  # joined teleoperated humans
-        self._slots: dict[str, HumanConfig] = {h.id: h for h in scenario.humans
-                                               if h.mode == "teleop"}
-        self._spawn_rng = np.random.default_rng([scenario.seed, 7])  # joins don't shift noise
         self.rejected_commands = 0
         spec = lidar_spec(scenario)
         self._scan_template = dict(
@@ -141,6 +98,7 @@ class SimNode:
         self.frame_pub = bus.publisher(keys.mocap_frame(), MocapFrame, express=True)
         self.state_pub = bus.publisher(keys.sim_state(), WorldState, drop_when_congested=True)
         self.event_pub = bus.publisher(keys.sim_events(), SimEvent)
+        self.people = People(bus, scenario, world, self.live, self.event_pub)
         self.clock_pub = bus.publisher(keys.sim_clock(), Clock, drop_when_congested=True)
         bus.liveliness_token(keys.alive("sim", "world"))
         mocap_hz = scenario.sim.lockstep_mocap_hz if lockstep else scenario.sim.mocap_hz
@@ -169,7 +127,7 @@ class SimNode:
             body_id = self.keys.robot_id_of(item.key) if robot else item.key.rsplit("/", 2)[-2]
             if body_id is None:
                 continue
-            if not robot and body_id not in self.teleop:
+            if not robot and body_id not in self.people.joined:
                 self.rejected_commands += 1  # a person not (or no longer) in the world
                 continue
             if robot:
@@ -204,64 +162,6 @@ class SimNode:
             _log.warning("e-stop engaged for %s: %s", covered, msg.reason)
             for rid in covered:
                 self.world.set_command(rid, 0.0, 0.0)
-
-    # -- people joining and leaving ---------------------------------------------------
-    def _sync_humans(self) -> None:
-        for human_id, alive in self.live.take_human_events():
-            if alive:
-                self._join(human_id)
-            elif human_id in self.teleop and not self.bus.alive(
-                    self.keys.alive("human", human_id)):
-                # the check covers a refused duplicate's token going while the first stays
-                self.world.remove_body(human_id)
-                self.teleop.discard(human_id)
-                _log.info("human %s left", human_id)
-                self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id))
-
-    def _refuse(self, human_id: str, why: str) -> None:
-        _log.warning("refused human %s: %s", human_id, why)
-        self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id,
-                                    detail=f"refused: {why}"))
-
-    def _join(self, human_id: str) -> None:
-        if human_id in self.teleop:
-            _log.warning("a second token for human %s: ignored", human_id)
-            return
-        if human_id in self.world.ids:
-            kind = self.world.spec(human_id).kind
-            self._refuse(human_id, f"id {human_id!r} is already a {kind} in the world")
-            return
-        if human_id in self.live.snapshot() or human_id in self.robot_ids:
-            self._refuse(human_id, f"id {human_id!r} is a robot of this session")
-            return
-        try:
-            pose, radius = self._spawn_request(human_id)
-            if pose is None:
-                pose = self.world.free_spawn(radius, self._spawn_rng)
-            self.world.add_body(BodySpec(human_id, "human", radius, pose,
-                                         v_max=self.scenario.sim.human_v_max,
-                                         w_max=HUMAN_W_MAX))
-        except (SimError, DecodeError) as err:
-            self._refuse(human_id, str(err))
-            return
-        self.teleop.add(human_id)
-        x, y, yaw = pose
-        _log.info("human %s joined at (%.2f, %.2f, %.2f)", human_id, x, y, yaw)
-        self.event_pub.put(SimEvent(stamp=self.world.t, kind="joined", a=human_id,
-                                    detail=f"at ({x:.3f}, {y:.3f}, {yaw:.3f}) r={radius}"))
-
-    def _spawn_request(self, human_id: str) -> tuple[tuple[float, float, float] | None, float]:
-        """(pose or None for a free spot, radius m) from the human's queryable, else the
-        scenario's teleop slot, else defaults."""
-        slot = self._slots.get(human_id)
-        pose = slot.initial_pose() if slot is not None else None
-        radius = slot.radius if slot is not None else DEFAULT_HUMAN_RADIUS_M
-        for reply in self.bus.session.get(spawn_key(self.keys, human_id), timeout=1.0):
-            if reply.ok is not None:
-                asked, radius = read_spawn_request(
-                    decode(reply.ok.payload.to_bytes(), WorldState), human_id)
-                return (asked if asked is not None else pose), radius
-        return pose, radius
 
     def _plans_answered(self, items: list[Received], stamp: float) -> set[str]:
         return {self.keys.robot_id_of(i.key) or "" for i in items
@@ -337,7 +237,7 @@ class SimNode:
             if wanted <= self.live.snapshot():
                 return
             self.inbox.wait(0.05)
-            self._sync_humans()
+            self.people.sync()
             self._apply(self.inbox.drain(), None)
         missing = sorted(wanted - self.live.snapshot())
         if missing:
@@ -345,7 +245,7 @@ class SimNode:
 
     def step(self, stop: threading.Event) -> None:
         world = self.world
-        self._sync_humans()
+        self.people.sync()
         frame_step = world.step_index % self._frame_every == 0
         if self.lockstep:
             # Scans wait for the next frame (at most one mocap period), so that every agent

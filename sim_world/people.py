@@ -1,0 +1,142 @@
+"""People joining and leaving a running session (teleoperated or scripted humans).
+
+A liveliness token ``NS/alive/human/ID`` appearing adds a human body at the pose its
+process answers on ``NS/human/ID/spawn`` (else the scenario's teleop slot, else a free
+spot near the edge); the token going away (quit or killed) removes it. An id already
+used by a body or a live agent is refused (SimEvent ``left`` with a ``refused:``
+detail), never added twice. Zenoh's liveliness callback only records events; the sim's
+loop acts on them through :meth:`People.sync`.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import deque
+
+import numpy as np
+
+from schemas.bus import Bus, Inbox, LivelinessEvent, TypedPublisher
+from schemas.codec import decode
+from schemas.errors import DecodeError
+from schemas.keys import KeySpace
+from schemas.messages import SimEvent, WorldState
+from schemas.scenario import HumanConfig, Scenario
+
+from .build import HUMAN_W_MAX
+from .errors import SimError
+from .teleop import DEFAULT_HUMAN_RADIUS_M, read_spawn_request, spawn_key
+from .world import BodySpec, World
+
+__all__ = ["Liveness", "People"]
+
+_log = logging.getLogger("insetnav.sim")
+
+
+class Liveness:
+    """Agents alive now, and human joins/leaves in arrival order, from zenoh's liveliness
+    callback (which only records them: the loop acts on them)."""
+
+    def __init__(self, keys: KeySpace, inbox: Inbox) -> None:
+        self._keys = keys
+        self._inbox = inbox
+        self._lock = threading.Lock()
+        self.agents: set[str] = set()
+        self._human_events: deque[tuple[str, bool]] = deque()
+
+    def on_event(self, event: LivelinessEvent) -> None:
+        parsed = self._keys.parse_alive(event.key)
+        if parsed is None or parsed[0] not in ("agent", "human"):
+            return
+        with self._lock:
+            if parsed[0] == "agent":
+                (self.agents.add if event.alive else self.agents.discard)(parsed[1])
+            else:
+                self._human_events.append((parsed[1], event.alive))
+        self._inbox.notify()
+
+    def snapshot(self) -> set[str]:
+        with self._lock:
+            return set(self.agents)
+
+    def take_human_events(self) -> list[tuple[str, bool]]:
+        with self._lock:
+            out = list(self._human_events)
+            self._human_events.clear()
+        return out
+
+
+class People:
+    """The teleoperated humans of one sim: who joined, and the join/leave protocol."""
+
+    def __init__(self, bus: Bus, scenario: Scenario, world: World, live: Liveness,
+                 event_pub: TypedPublisher[SimEvent]) -> None:
+        self.bus = bus
+        self.keys = bus.keys
+        self.scenario = scenario
+        self.world = world
+        self.live = live
+        self.event_pub = event_pub
+        self.robot_ids = [r.id for r in scenario.robots]
+        self.joined: set[str] = set()
+        self._slots: dict[str, HumanConfig] = {h.id: h for h in scenario.humans
+                                               if h.mode == "teleop"}
+        self._spawn_rng = np.random.default_rng([scenario.seed, 7])  # joins don't shift noise
+
+    def sync(self) -> None:
+        """Act on the joins and leaves seen since the last call (from the sim's loop)."""
+        for human_id, alive in self.live.take_human_events():
+            if alive:
+                self._join(human_id)
+            elif human_id in self.joined and not self.bus.alive(
+                    self.keys.alive("human", human_id)):
+                # the check covers a refused duplicate's token going while the first stays
+                self.world.remove_body(human_id)
+                self.joined.discard(human_id)
+                _log.info("human %s left", human_id)
+                self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id))
+
+    def _refuse(self, human_id: str, why: str) -> None:
+        _log.warning("refused human %s: %s", human_id, why)
+        self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id,
+                                    detail=f"refused: {why}"))
+
+    def _join(self, human_id: str) -> None:
+        if human_id in self.joined:
+            _log.warning("a second token for human %s: ignored", human_id)
+            return
+        if human_id in self.world.ids:
+            kind = self.world.spec(human_id).kind
+            self._refuse(human_id, f"id {human_id!r} is already a {kind} in the world")
+            return
+        if human_id in self.live.snapshot() or human_id in self.robot_ids:
+            self._refuse(human_id, f"id {human_id!r} is a robot of this session")
+            return
+        try:
+            pose, radius = self._spawn_request(human_id)
+            if pose is None:
+                pose = self.world.free_spawn(radius, self._spawn_rng)
+            self.world.add_body(BodySpec(human_id, "human", radius, pose,
+                                         v_max=self.scenario.sim.human_v_max,
+                                         w_max=HUMAN_W_MAX))
+        except (SimError, DecodeError) as err:
+            self._refuse(human_id, str(err))
+            return
+        self.joined.add(human_id)
+        x, y, yaw = pose
+        _log.info("human %s joined at (%.2f, %.2f, %.2f)", human_id, x, y, yaw)
+        self.event_pub.put(SimEvent(stamp=self.world.t, kind="joined", a=human_id,
+                                    detail=f"at ({x:.3f}, {y:.3f}, {yaw:.3f}) r={radius}"))
+
+    def _spawn_request(self, human_id: str) -> tuple[tuple[float, float, float] | None, float]:
+        """(pose or None for a free spot, radius m) from the human's queryable, else the
+        scenario's teleop slot, else defaults."""
+        slot = self._slots.get(human_id)
+        pose = slot.initial_pose() if slot is not None else None
+        radius = slot.radius if slot is not None else DEFAULT_HUMAN_RADIUS_M
+        for reply in self.bus.session.get(spawn_key(self.keys, human_id), timeout=1.0):
+            if reply.ok is not None:
+                asked, radius = read_spawn_request(
+                    decode(reply.ok.payload.to_bytes(), WorldState), human_id)
+                return (asked if asked is not None else pose), radius
+        return pose, radius
