@@ -9,7 +9,9 @@ agent plans on that scan before it answers the pose). In the same run, interleav
 the scans, an echo process (same client setup, same callback-then-wake pattern as the
 agent, no planning) answers a scan-sized ping with a command-sized pong: both sides of the
 comparison see the same load. Added latency = loop median - ping-pong median; the target is
-at most the agents' planner time (their AgentStatus compute median) + 0.5 ms.
+at most the agents' planner time (their AgentStatus compute median) + 0.5 ms. Before all
+that, :func:`runtime_cost` times the agent runtime alone in this process (no zenoh), which
+splits an agent process's CPU into runtime and transport.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from agent.params import NavigatorParams
+from agent.runtime import AgentRuntime
 from deploy.bench_crowd import ProcSample, free_port, proc_sample
 from deploy.bench_planner import make_scene
 from deploy.bench_sim import int_list, machine_info
@@ -37,7 +41,7 @@ from schemas.errors import DecodeError
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, LaserScan, PlanInfo, Pose2D, Twist2D
 
-__all__ = ["add_arguments", "echo_main", "run", "synthetic_scan"]
+__all__ = ["add_arguments", "echo_main", "run", "runtime_cost", "synthetic_scan"]
 
 _POSE_HZ = 100.0
 _TICKS_PER_SCAN = 20  # 5 Hz scans
@@ -211,6 +215,44 @@ def _row(ids: list[str], rounds: int, cmds: _Recorder, plans: _Recorder, pongs: 
     }
 
 
+def runtime_cost(seconds: int, ranges: np.ndarray) -> dict[str, float]:
+    """CPU of the agent runtime alone (no zenoh) at 5 Hz scans and 100 Hz poses.
+
+    ``AgentRuntime`` is fed decoded messages and its outputs are encoded, as in the agent
+    process; the inputs' encoding (the sim side) is outside the timed part. Returns CPU ms
+    per second in the planning cycles (a pose that completes a plan) and in the plain pose
+    cycles, after one warm-up second.
+    """
+    runtime = AgentRuntime("r1", NavigatorParams(), time.monotonic,
+                           goal=(float(_GOAL[0]), float(_GOAL[1])))
+    plan_ns = pose_ns = poses = 0
+    for k in range((seconds + 1) * int(_POSE_HZ)):
+        stamp = round(k / _POSE_HZ, 6)
+        scan = encode(synthetic_scan(stamp, ranges)) if k % _TICKS_PER_SCAN == 0 else None
+        pose = encode(Pose2D(stamp=stamp, x=0.02 * stamp, y=0.0, yaw=0.3))
+        t0 = time.process_time_ns()
+        if scan is not None:
+            info = runtime.on_scan(decode(scan, LaserScan))
+            if info is not None:
+                encode(info)
+        cmd, info = runtime.on_pose(decode(pose, Pose2D))
+        if info is not None:
+            encode(info)
+        encode(cmd)
+        spent = time.process_time_ns() - t0
+        if k < _POSE_HZ:
+            continue
+        if info is not None:
+            plan_ns += spent
+        else:
+            pose_ns += spent
+            poses += 1
+    return {"runtime_cpu_ms_per_s": (plan_ns + pose_ns) / seconds / 1e6,
+            "planning_cycles_cpu_ms_per_s": plan_ns / seconds / 1e6,
+            "pose_cycles_cpu_ms_per_s": pose_ns / seconds / 1e6,
+            "pose_cycle_us": pose_ns / max(poses, 1) / 1e3}
+
+
 def run(args: argparse.Namespace) -> int:
     keys = KeySpace(args.namespace)
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
@@ -219,6 +261,7 @@ def run(args: argparse.Namespace) -> int:
     ranges = np.where(np.isfinite(ranges), ranges, np.inf)
     cases: list[dict[str, object]] = []
     before = machine_info()
+    in_process = runtime_cost(args.runtime_seconds, ranges)
     with tempfile.TemporaryDirectory() as tmp, zenoh.open(router_config(endpoint)):
         group = ProcessGroup(Path(tmp) / "logs")
         client = zenoh_config(ConnectOptions(connect=(endpoint,), namespace=keys.ns))
@@ -240,7 +283,8 @@ def run(args: argparse.Namespace) -> int:
                                           pids))
         finally:
             group.shutdown()
-    report = {"machine": before, "loadavg_after": machine_info()["loadavg"], "cases": cases}
+    report = {"machine": before, "loadavg_after": machine_info()["loadavg"],
+              "runtime_in_process": in_process, "cases": cases}
     if args.json:
         print(json.dumps(report))
         return 0
@@ -262,6 +306,10 @@ def run(args: argparse.Namespace) -> int:
               f"core, {c['agent_rss_mb_idle']:.0f} MB, {c['agent_threads_idle']} threads; busy "
               f"{100 * c['agent_cpu_busy']:.1f}%, {c['agent_rss_mb_busy']:.0f} MB, "
               f"{c['agent_threads_busy']} threads")
+    r = in_process
+    print(f"agent runtime alone (no zenoh): {r['runtime_cpu_ms_per_s']:.1f} ms CPU per second "
+          f"= {r['planning_cycles_cpu_ms_per_s']:.1f} planning + "
+          f"{r['pose_cycles_cpu_ms_per_s']:.1f} in pose cycles ({r['pose_cycle_us']:.0f} us each)")
     return 0
 
 
@@ -272,6 +320,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rounds", type=int, default=50,
                         help="scan periods (0.2 s) measured per case (default 50)")
     parser.add_argument("--port", type=int, default=0, help="router port (default: a free one)")
+    parser.add_argument("--runtime-seconds", type=int, default=10,
+                        help="simulated seconds of the in-process runtime measurement (default 10)")
     parser.add_argument("--namespace", default="insetnav_bench", help="key-space prefix")
 
 

@@ -15,8 +15,14 @@ from schemas.messages import LaserScan
 
 @pytest.mark.integration
 def test_json_shape(capsys) -> None:
-    assert main(["bench", "latency", "--json", "--agents", "1", "--rounds", "3"]) == 0
+    argv = ["bench", "latency", "--json", "--agents", "1", "--rounds", "3",
+            "--runtime-seconds", "1"]
+    assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
+    r = out["runtime_in_process"]
+    assert r["planning_cycles_cpu_ms_per_s"] > 0 and r["pose_cycles_cpu_ms_per_s"] > 0
+    assert r["runtime_cpu_ms_per_s"] == pytest.approx(
+        r["planning_cycles_cpu_ms_per_s"] + r["pose_cycles_cpu_ms_per_s"])
     assert {"cpu", "cores", "loadavg"} <= set(out["machine"])
     (case,) = out["cases"]
     assert case["agents"] == 1 and case["scans_sent"] == 3
