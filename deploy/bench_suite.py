@@ -39,6 +39,7 @@ __all__ = [
     "at_fault",
     "execute",
     "load_suite",
+    "merge_runs",
     "positive_float",
     "positive_int",
     "run",
@@ -271,7 +272,41 @@ def load_suite(names: Sequence[str], seeds: int, policies: Sequence[str],
     return cases
 
 
+def merge_runs(documents: Sequence[dict]) -> tuple[list[dict], dict]:
+    """The runs of several suite.json documents (a later run of the same scenario, policy
+    and seed replaces an earlier one) and a config naming every command."""
+    runs: dict[tuple[str, str, int], dict] = {}
+    for doc in documents:
+        for r in doc["runs"]:
+            runs[(r["scenario"], r["policy"], r["seed"])] = r
+    configs = [doc["config"] for doc in documents]
+    config = {"seeds": max(c["seeds"] for c in configs),
+              "command": "; ".join(c["command"] for c in configs),
+              "machine": configs[-1]["machine"], "wall_s": sum(c["wall_s"] for c in configs),
+              "runner": configs[-1]["runner"], "merged_from": len(configs)}
+    return list(runs.values()), config
+
+
+def _write(out: Path, runs: list[dict], config: dict) -> None:
+    summary, table1 = summarise(runs), table_one(runs)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "suite.json").write_text(json.dumps(
+        {"config": config, "summary": summary, "table1": table1, "runs": runs}, indent=1))
+    (out / "suite.md").write_text(render_markdown(summary, table1, config))
+    print(f"wrote {out / 'suite.md'} and suite.json ({len(runs)} runs, "
+          f"{config['wall_s']:.0f} s)")
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.merge:
+        try:
+            docs = [json.loads(Path(f).read_text()) for f in args.merge]
+            runs, config = merge_runs(docs)
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            print(f"insetnav bench suite --merge: {err}", file=sys.stderr)
+            return EXIT_USAGE
+        _write(args.out, runs, config)
+        return 0
     try:
         cases = load_suite(args.scenarios, args.seeds, args.policies, args.duration)
     except (ScenarioError, ValueError) as err:
@@ -284,13 +319,7 @@ def run(args: argparse.Namespace) -> int:
               "command": _command(args),
               "machine": _machine(), "wall_s": time.perf_counter() - started,
               "runner": "deploy.offline.run_offline (in-process lockstep)"}
-    summary, table1 = summarise(runs), table_one(runs)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "suite.json").write_text(json.dumps(
-        {"config": config, "summary": summary, "table1": table1, "runs": runs}, indent=1))
-    (args.out / "suite.md").write_text(render_markdown(summary, table1, config))
-    print(f"wrote {args.out / 'suite.md'} and suite.json ({len(runs)} runs, "
-          f"{config['wall_s']:.0f} s)")
+    _write(args.out, runs, config)
     return 0
 
 
@@ -316,6 +345,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="cap every scenario's duration_s (sim seconds)")
     parser.add_argument("--jobs", type=positive_int, default=1,
                         help="worker processes (default 1)")
+    parser.add_argument("--merge", nargs="+", metavar="JSON",
+                        help="run nothing: combine these suite.json files (later ones win "
+                        "for the same scenario, policy and seed) into --out")
 
 
 def positive_int(text: str) -> int:

@@ -146,3 +146,27 @@ def test_up_policy_flag_wins_over_the_agent_table(tmp_path: Path, table, flag, w
         assert launcher.agent_params(scenario, robot).get("policy", "invariant_set") == want
         # what the agent process reads
         assert load_params(tmp_path / "run" / "params" / f"{robot.id}.toml").policy == want
+
+
+def test_merge_lets_a_later_sweep_replace_runs_and_renders_both_policies(tmp_path: Path,
+                                                                         capsys) -> None:
+    cfg = {"seeds": 1, "command": "a", "machine": {"cpu": "x", "cores": 2}, "wall_s": 1.0,
+           "runner": "r"}
+    old = _run("decoupled", 1, 4, 3)
+    first = {"config": cfg, "runs": [_run("invariant_set", 1, 4, 4), old]}
+    second = {"config": {**cfg, "command": "b"}, "runs": [_run("decoupled", 1, 4, 4)]}
+    files = []
+    for i, doc in enumerate((first, second)):
+        for r in doc["runs"]:
+            r.update(mean_time_to_goal_s=None, mean_path_length_m=None, mean_curvature=None,
+                     min_clearance_m=0.1, compute_ms=[0.5], n_at_fault=0, seed_index=0)
+        files.append(tmp_path / f"{i}.json")
+        files[-1].write_text(json.dumps(doc))
+    out = tmp_path / "merged"
+    assert main(["bench", "suite", "--merge", *map(str, files), "--out", str(out)]) == 0
+    doc = json.loads((out / "suite.json").read_text())
+    assert len(doc["runs"]) == 2
+    dec = next(s for s in doc["summary"] if s["policy"] == "decoupled")
+    assert dec["success_rate"] == 1.0  # the later sweep's run
+    assert doc["config"]["command"] == "a; b"
+    assert main(["bench", "suite", "--merge", str(tmp_path / "missing.json")]) == 2
