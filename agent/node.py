@@ -116,10 +116,9 @@ def _dispatch(runtime: AgentRuntime, name: str, msg: Message, cmd_pub, plan_pub)
             plan_pub.put(plan)
     elif name == "pose" and isinstance(msg, Pose2D):
         cmd, plan = runtime.on_pose(msg)
-        # A plan completed by this pose goes out before the command that uses it.
+        cmd_pub.put(cmd)  # the command first: building the PlanInfo is not on its path
         if plan is not None:
             plan_pub.put(plan)
-        cmd_pub.put(cmd)
     elif name == "goal" and isinstance(msg, Goal):
         runtime.on_goal(msg)
     elif name in ("estop", "estop_all") and isinstance(msg, EStop):

@@ -120,7 +120,8 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
         bus.subscribe(inbox, keys.sim_state(), WorldState, "state")
         bus.subscribe(inbox, keys.sim_events(), SimEvent, "event", keep_every=4096)
         bus.subscribe(inbox, keys.robot_status("*"), AgentStatus, "status")
-        bus.subscribe(inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=4096)
+        # every plan's compute time, for metrics.json; a backlog bounded per robot
+        bus.subscribe(inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=256)
         goal_pubs = {r.id: bus.latched_publisher(keys.robot_goal(r.id), Goal)
                      for r in scenario.robots}
         goals = {r.id: _goal_text(r) for r in scenario.robots}

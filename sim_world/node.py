@@ -88,7 +88,8 @@ class SimNode:
         bus.subscribe(self.inbox, keys.robot_cmd_vel("*"), Twist2D, "cmd_vel",
                       keep_every=backlog)
         bus.subscribe(self.inbox, keys.human_cmd_vel("*"), Twist2D, "human_cmd_vel")
-        bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=backlog)
+        if lockstep:  # plans only matter here as lockstep answers
+            bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=backlog)
         bus.subscribe(self.inbox, keys.estop(), EStop, "estop", latched=True)
         bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)

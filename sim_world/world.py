@@ -21,7 +21,7 @@ from sim_world.geometry import StaticMap, disc_clearance_to_map
 from sim_world.humans import WaypointWalker, waypoint_velocity
 from sim_world.lidar import LidarSpec, cast_scans
 from sim_world.metrics import CollisionEvent, MetricsAccumulator
-from sim_world.physics import clip_commands, unicycle_step, wrap_angle
+from sim_world.physics import unicycle_step, wrap_angle
 from sim_world.social import Discs, make_social_force
 
 __all__ = ["BodySpec", "World", "WorldSnapshot"]
@@ -124,6 +124,7 @@ class World:
         self.rejected_commands = 0
         self._rng = rng
         self._specs: list[BodySpec] = []
+        self._rows: dict[str, int] = {}  # body id -> row of every per-body array
         self._poses = np.empty((0, 3))
         self._commands = np.empty((0, 2))  # clipped [v, omega] per body
         self._stamps = np.empty(0)  # sim time each command was set, -inf: never
@@ -154,10 +155,11 @@ class World:
 
     def add_body(self, spec: BodySpec) -> None:
         """Add a body at its start pose; raises on an id clash or an occupied/outside start."""
-        if any(s.id == spec.id for s in self._specs):
+        if spec.id in self._rows:
             raise DuplicateBodyError(f"body {spec.id!r} already exists")
         x, y, yaw = spec.start
         self._check_free(spec.id, x, y, spec.radius)
+        self._rows[spec.id] = len(self._specs)
         self._specs.append(spec)
         self._poses = np.vstack([self._poses, [x, y, float(wrap_angle(yaw))]])
         self._commands = np.vstack([self._commands, [0.0, 0.0]])
@@ -180,6 +182,7 @@ class World:
         """Remove a body; a robot's metrics row is kept."""
         i = self._index(body_id)
         del self._specs[i]
+        self._rows = {s.id: row for row, s in enumerate(self._specs)}
         self._poses = np.delete(self._poses, i, axis=0)
         self._commands = np.delete(self._commands, i, axis=0)
         self._velocities = np.delete(self._velocities, i, axis=0)
@@ -246,9 +249,9 @@ class World:
         if not (math.isfinite(v) and math.isfinite(omega)) or spec.walker is not None:
             self.rejected_commands += 1
             return
-        self._commands[i] = clip_commands(
-            np.array([[v, omega]]), np.array([spec.v_max]), np.array([spec.w_max])
-        )[0]
+        # scalar clip: this runs for every command of every robot (numpy per call is ~40 us)
+        self._commands[i, 0] = min(max(v, -spec.v_max), spec.v_max)
+        self._commands[i, 1] = min(max(omega, -spec.w_max), spec.w_max)
         self._stamps[i] = self.t
 
     def step(self) -> list[CollisionEvent]:
@@ -377,10 +380,10 @@ class World:
     # ---------------------------------------------------------------- helpers
 
     def _index(self, body_id: str) -> int:
-        for i, s in enumerate(self._specs):
-            if s.id == body_id:
-                return i
-        raise UnknownBodyError(f"no body {body_id!r}")
+        row = self._rows.get(body_id)
+        if row is None:
+            raise UnknownBodyError(f"no body {body_id!r}")
+        return row
 
     def _check_free(self, body_id: str, x: float, y: float, radius: float) -> None:
         xmin, ymin, xmax, ymax = self.smap.bounds
