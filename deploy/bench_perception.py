@@ -262,7 +262,7 @@ def _closed_loop_table(args: argparse.Namespace, pparams: PerceptionParams) -> l
                     override = {"perception": frozen.model_dump()}
                 elif mode != "static":
                     override = {"velocity_mode": mode, "perception": pparams.model_dump()}
-                result = run_offline(sc, params_override=override)
+                result = run_offline(sc, params_override={**args.nav_overrides, **override})
                 metrics = dict(result.metrics)
                 metrics["wall_s"] = result.wall_s
                 runs.append(metrics)
@@ -336,8 +336,9 @@ def _print_replay(rep: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         pparams = PerceptionParams.model_validate(json.loads(args.params or "{}"))
+        args.nav_overrides = dict(json.loads(args.nav or "{}"))
     except (ValueError, TypeError) as err:
-        print(f"bench perception: bad --params: {err}")
+        print(f"bench perception: bad --params or --nav: {err}")
         return 2
     try:
         if args.closed_loop:
@@ -372,6 +373,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="--closed-loop runs: all-static (perception off), tracked_static "
                         "(bodies tracked, all planned static), or perception with a velocity "
                         "mode (default static exact)")
+    parser.add_argument("--nav", default=None,
+                        help="--closed-loop: NavigatorParams overrides as JSON, e.g. "
+                        "'{\"horizon_s\": 1.0}'")
     parser.add_argument("--json", action="store_true", help="print one JSON document")
 
 
