@@ -105,8 +105,7 @@ def run(args: argparse.Namespace) -> int:
             for k in range(args.seeds):
                 scenario = seed_variant(circle_swap_scenario(n), k)
                 if args.duration is not None:
-                    scenario = scenario.model_copy(
-                        update={"duration_s": min(scenario.duration_s, args.duration)})
+                    scenario = scenario.model_copy(update={"duration_s": args.duration})
                 cases += [Case(scenario, policy, k) for policy in args.policies]
     except ScenarioError as err:
         print(f"insetnav bench swap: {err}", file=sys.stderr)
@@ -137,7 +136,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policies", nargs="+", choices=POLICIES, default=["invariant_set"],
                         help="policies to run (default invariant_set)")
     parser.add_argument("--duration", type=positive_float, metavar="S",
-                        help="cap every swap's duration_s (sim seconds)")
+                        help="sim seconds per swap (default: the generator's, "
+                        "3x the straight-line time + 30 s)")
     parser.add_argument("--out", type=Path, default=Path("runs/bench-swap"),
                         help="folder for swap.md and swap.json (default runs/bench-swap)")
     parser.add_argument("--jobs", type=positive_int, default=1,
