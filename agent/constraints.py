@@ -29,7 +29,11 @@ __all__ = ["compute_D", "direction_basis", "lift_static", "swept_h"]
 def direction_basis(directions: np.ndarray) -> np.ndarray:
     """(N, 3) rows ``[cos theta_n, sin theta_n, 1]`` for directions (N,) rad."""
     d = np.asarray(directions, dtype=float)
-    return np.stack([np.cos(d), np.sin(d), np.ones_like(d)], axis=1)
+    out = np.empty((d.shape[0], 3))
+    np.cos(d, out=out[:, 0])
+    np.sin(d, out=out[:, 1])
+    out[:, 2] = 1.0
+    return out
 
 
 def lift_static(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -40,7 +44,11 @@ def lift_static(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
     x, y = points[:, 0], points[:, 1]
     b = x * x + y * y - radii * radii
     inv = 2.0 / b
-    return np.stack([x * inv, y * inv, radii * inv])
+    out = np.empty((3, x.shape[0]))
+    np.multiply(x, inv, out=out[0])
+    np.multiply(y, inv, out=out[1])
+    np.multiply(radii, inv, out=out[2])
+    return out
 
 
 def swept_h(
@@ -181,7 +189,8 @@ def compute_D(
         else:
             bound = np.full((n, mp.shape[0]), np.inf)
             bound[:, ok] = _h_matrix(basis, lift_static(mid[ok], rb[ok]))
-        ni, mi = np.nonzero(bound > h_max[:, None])
+        # flatnonzero + divmod: same pairs, same order, 4x cheaper than 2-D nonzero
+        ni, mi = np.divmod(np.flatnonzero(bound > h_max[:, None]), bound.shape[1])
         if ni.size:
             tab = _segment_table(mp, mv, r)[mi]
             h = _swept_pairs(basis[ni, 0], basis[ni, 1], tab, r, horizon)

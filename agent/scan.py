@@ -126,7 +126,9 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
     vel = np.where(moving[:, None], vel, 0.0)
 
     theta = scan.angles()
-    pts = np.stack([rho * np.cos(theta), rho * np.sin(theta)], axis=1)
+    pts = np.empty((n, 2))
+    np.multiply(rho, np.cos(theta), out=pts[:, 0])
+    np.multiply(rho, np.sin(theta), out=pts[:, 1])
     return MeasurementSet(
         points=pts[valid],
         velocities=vel[valid],
