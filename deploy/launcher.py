@@ -273,6 +273,14 @@ def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcom
           f"{metrics['n_collisions']} collisions, makespan {_seconds(metrics['makespan_s'])}, "
           f"min clearance {metrics['min_clearance_m']:.3f} m, "
           f"plan {metrics['planner']['compute_ms_median']:.2f} ms median -> {plan.out_dir}")
+    latencies = [s.latency_ms_median for s in view.statuses.values() if s.latency_ms_median > 0]
+    if latencies:
+        worst = max(s.latency_ms_p99 for s in view.statuses.values())
+        print(f"planner {metrics['planner']['compute_ms_median']:.2f} ms median, "
+              f"{metrics['planner']['compute_ms_p99']:.2f} ms p99 over "
+              f"{metrics['planner']['plans']} plans; scan-to-command in the agents "
+              f"{float(np.median(latencies)):.2f} ms median (of agent medians), "
+              f"{worst:.2f} ms worst agent p99")
     return 0 if metrics["success"] and outcome == "finished" else 1
 
 
