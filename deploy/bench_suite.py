@@ -237,14 +237,21 @@ def render_markdown(summary: Sequence[dict], table1: Sequence[dict], config: dic
     return "\n".join(lines)
 
 
-def execute(cases: Sequence[Case], jobs: int) -> list[dict]:
-    """Run the cases (in worker processes when jobs > 1), reporting progress on stderr."""
+def execute(cases: Sequence[Case], jobs: int, journal: Path | None = None) -> list[dict]:
+    """Run the cases (in worker processes when jobs > 1), reporting progress on stderr and
+    appending each finished run to ``journal`` (JSON lines), so a cut sweep keeps its runs."""
     runs: list[dict] = []
+    if journal is not None:
+        journal.parent.mkdir(parents=True, exist_ok=True)
+        journal.write_text("")
 
     def note(r: dict) -> None:
         print(f"  {r['scenario']:>16} {r['policy']:>13} seed {r['seed']:>3}: "
               f"{r['n_reached']}/{r['n_robots']} arrived, {r['n_collisions']} contacts, "
               f"{r['wall_s']:.0f} s", file=sys.stderr, flush=True)
+        if journal is not None:
+            with journal.open("a") as fh:
+                fh.write(json.dumps(r) + "\n")
 
     if jobs <= 1:
         for case in cases:
@@ -287,6 +294,18 @@ def merge_runs(documents: Sequence[dict]) -> tuple[list[dict], dict]:
     return list(runs.values()), config
 
 
+def _load_doc(path: Path) -> dict:
+    """A suite.json document, or the runs.jsonl journal of a sweep cut short."""
+    if path.suffix != ".jsonl":
+        return json.loads(path.read_text())
+    runs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    seeds = max((r["seed_index"] + 1 for r in runs), default=0)
+    return {"config": {"seeds": seeds, "command": f"(journal {path.name})",
+                       "machine": _machine(), "wall_s": sum(r["wall_s"] for r in runs),
+                       "runner": "deploy.offline.run_offline (in-process lockstep)"},
+            "runs": runs}
+
+
 def _write(out: Path, runs: list[dict], config: dict) -> None:
     summary, table1 = summarise(runs), table_one(runs)
     out.mkdir(parents=True, exist_ok=True)
@@ -300,7 +319,7 @@ def _write(out: Path, runs: list[dict], config: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.merge:
         try:
-            docs = [json.loads(Path(f).read_text()) for f in args.merge]
+            docs = [_load_doc(Path(f)) for f in args.merge]
             runs, config = merge_runs(docs)
         except (OSError, ValueError, KeyError, TypeError) as err:
             print(f"insetnav bench suite --merge: {err}", file=sys.stderr)
@@ -313,7 +332,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"insetnav bench suite: {err}", file=sys.stderr)
         return EXIT_USAGE
     started = time.perf_counter()
-    runs = execute(cases, args.jobs)
+    runs = execute(cases, args.jobs, args.out / "runs.jsonl")
     config = {"seeds": args.seeds, "scenarios": list(args.scenarios),
               "policies": list(args.policies), "duration_cap_s": args.duration,
               "command": _command(args),
@@ -346,8 +365,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=positive_int, default=1,
                         help="worker processes (default 1)")
     parser.add_argument("--merge", nargs="+", metavar="JSON",
-                        help="run nothing: combine these suite.json files (later ones win "
-                        "for the same scenario, policy and seed) into --out")
+                        help="run nothing: combine these suite.json (or runs.jsonl) files "
+                        "(later ones win for the same scenario, policy and seed) into --out")
 
 
 def positive_int(text: str) -> int:

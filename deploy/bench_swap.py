@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"insetnav bench swap: {err}", file=sys.stderr)
         return EXIT_USAGE
     started = time.perf_counter()
-    runs = execute(cases, args.jobs)
+    runs = execute(cases, args.jobs, args.out / "runs.jsonl")
     rate = cases[0].scenario.sensor.rate_hz
     command = (f"insetnav bench swap --n {','.join(map(str, args.n))} --seeds {args.seeds} "
                f"--policies {' '.join(args.policies)}"

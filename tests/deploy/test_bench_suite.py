@@ -45,6 +45,12 @@ def test_tiny_suite_writes_both_files_with_every_column(tmp_path: Path, capsys) 
     md = (out / "suite.md").read_text()
     assert "| paper4 | invariant_set | 2 |" in md and "| paper4 | decoupled | 2 |" in md
     assert "Table I" in md and "in-process" in md
+    # the journal of finished runs renders the same tables (a sweep cut short keeps its runs)
+    journal = (out / "runs.jsonl").read_text().splitlines()
+    assert len(journal) == 4
+    again = tmp_path / "again"
+    assert main(["bench", "suite", "--merge", str(out / "runs.jsonl"), "--out", str(again)]) == 0
+    assert json.loads((again / "suite.json").read_text())["summary"] == doc["summary"]
 
 
 def test_tiny_swap_writes_one_row_per_size_and_policy(tmp_path: Path, capsys) -> None:
