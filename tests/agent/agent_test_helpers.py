@@ -23,7 +23,8 @@ def ray_cast(origin: np.ndarray, yaw: float, angles: np.ndarray, circles: list[t
         ex, ey = x2 - x1, y2 - y1
         wx, wy = x1 - origin[0], y1 - origin[1]
         den = ux * ey - uy * ex
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # den ~ 0 (a beam along the wall) may overflow; such pairs are masked out below
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             t = (wx * ey - wy * ex) / den
             s = (wx * uy - wy * ux) / den
         ok = (np.abs(den) > 1e-12) & (t > 0) & (s >= 0) & (s <= 1)
