@@ -38,13 +38,13 @@ cloud = st.lists(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), min_size
 
 def _brute_travel(points: np.ndarray, heading: float, half_width: float,
                   step: float = 1e-4, reach: float = 4.0) -> float:
-    """First distance along heading at which a disc marched in fine steps touches a point."""
+    """First distance along heading at which a disc marched in fine steps overlaps a point."""
     u = np.array([math.cos(heading), math.sin(heading)])
     t = np.arange(0.0, reach, step)
     centres = t[:, None] * u
     d = np.min(np.hypot(centres[:, None, 0] - points[None, :, 0],
                         centres[:, None, 1] - points[None, :, 1]), axis=1)
-    hit = np.flatnonzero(d <= half_width)
+    hit = np.flatnonzero(d < half_width)  # grazing contact (d == half_width) is not a hit
     return math.inf if hit.size == 0 else float(t[hit[0]])
 
 
