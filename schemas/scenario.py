@@ -399,25 +399,26 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 #: spacing (m) between neighbours along the circle of :func:`circle_swap_scenario`
-SWAP_ARC_SPACING: Final = 0.6
+SWAP_ARC_SPACING: Final = 1.0
 
 
 def circle_swap_scenario(n: int, *, seed: int = 0) -> Scenario:
     """n robots on a circle swapping to antipodal goals, in a room sized to fit them.
 
-    Circle radius ``R = max(1.5, n * 0.6 / (2 pi))`` m, i.e. at least 0.6 m of arc between
-    neighbours (about 5.7 TurtleBot3 diameters); square room of half side ``R + 1`` m with
-    walls; duration ``3 * 2R / 0.22 + 30`` s (three times the straight-line time at the
-    TurtleBot3 top speed, plus slack for the crowd at the centre).
+    Circle radius ``R = max(2.0, n * 1.0 / (2 pi))`` m, i.e. at least 1 m of arc between
+    neighbours, as in the ready ``swap8``/``swap16`` (at 0.6 m the swaps jam or take
+    minutes: see deploy/docs/comparison.md); square room of half side ``R + 1`` m with
+    walls; duration ``6 * 2R / 0.22 + 60`` s (six times the straight-line time at the
+    TurtleBot3 top speed, plus a minute: the navigator slows near every waypoint).
     """
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 256:
         raise ScenarioError("circle_swap_scenario", "n", f"expected 1..256 robots, got {n!r}")
-    radius = max(1.5, n * SWAP_ARC_SPACING / (2.0 * math.pi))
+    radius = max(2.0, n * SWAP_ARC_SPACING / (2.0 * math.pi))
     half = radius + 1.0
     data: dict[str, Any] = {
         "name": f"swap{n}",
         "seed": seed,
-        "duration_s": float(math.ceil(3.0 * 2.0 * radius / 0.22 + 30.0)),
+        "duration_s": float(math.ceil(6.0 * 2.0 * radius / 0.22 + 60.0)),
         "world": {"bounds": [-half, -half, half, half]},
         "generate": {"kind": "circle_swap", "n": n, "radius": radius},
     }
