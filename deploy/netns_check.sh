@@ -76,7 +76,9 @@ TOML
 
 start() {  # start HOST NAME ARGS...: a child in HOST's namespace, logged to OUT/NAME.log
     local h=$1 name=$2; shift 2
-    in_ns "$h" "$python" -m deploy.cli "$@" >"$out/$name.log" 2>&1 &
+    # not through in_ns: a backgrounded function is a subshell, and $! would be that
+    # subshell's pid, not the process's (cleanup would leave the python running)
+    ip netns exec "$tag-$h" "$python" -m deploy.cli "$@" >"$out/$name.log" 2>&1 &
     pids+=($!)
 }
 cfg() { echo "$out/lab/clients/$1/client.json5"; }
