@@ -9,6 +9,7 @@ scan with more than ``max_invalid_fraction`` invalid beams is rejected.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -43,10 +44,18 @@ class ScanInput:
     bodies: np.ndarray | None = None
 
     def angles(self) -> np.ndarray:
-        """Beam angles (B,) rad in the scan frame, wrapped to (-pi, pi]."""
+        """Beam angles (B,) rad in the scan frame, wrapped to (-pi, pi] (read-only)."""
         n = np.asarray(self.ranges).shape[0] if np.ndim(self.ranges) == 1 else 0
-        a = self.angle_min + self.angle_increment * np.arange(n, dtype=float)
-        return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+        return _beam_angles(n, float(self.angle_min), float(self.angle_increment))
+
+
+@functools.lru_cache(maxsize=8)
+def _beam_angles(n: int, angle_min: float, angle_increment: float) -> np.ndarray:
+    """A LiDAR's beam angles are the same scan after scan: computed once per layout."""
+    a = angle_min + angle_increment * np.arange(n, dtype=float)
+    out = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    out.flags.writeable = False
+    return out
 
 
 @dataclass(frozen=True)

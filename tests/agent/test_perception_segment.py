@@ -93,7 +93,8 @@ def test_members_follow_the_seam() -> None:
 def test_room_walls_are_structure(x: float, y: float, yaw: float) -> None:
     ranges = ray_cast(np.array([x, y]), yaw, ANGLES, [], WALLS, RMAX)
     runs, good, link, _ = clusters(ranges, ANGLES, RMIN, RMAX, P)
-    pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
+    with np.errstate(invalid="ignore"):  # inf * sin(0) on no-return beams, zeroed next
+        pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
     mask, _ = structure_mask(pts, good, runs, link, True, 2 * math.pi / B, P)
     assert mask[good].all()
@@ -117,7 +118,8 @@ def test_bodies_are_never_walls(dist: float, bearing: float, radius: float, nois
     with np.errstate(invalid="ignore"):
         hits = np.isfinite(on_disc) & (np.abs(on_disc - ranges) < 0.05)
     runs, good, link, _ = clusters(ranges, ANGLES, RMIN, RMAX, P)
-    pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
+    with np.errstate(invalid="ignore"):  # inf * sin(0) on no-return beams, zeroed next
+        pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
     mask, _ = structure_mask(pts, good, runs, link, True, 2 * math.pi / B, P)
     # the disc's own silhouette, excluding the beams where it meets the wall behind it
@@ -130,7 +132,8 @@ def test_occluded_edge_is_flagged() -> None:
     back = (3.5, -0.1, 0.25)  # partly hidden behind front, visible on its right side
     ranges = ray_cast(np.zeros(2), 0.0, ANGLES, [front, back], [], RMAX)
     runs, good, link, _ = clusters(ranges, ANGLES, RMIN, RMAX, P)
-    pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
+    with np.errstate(invalid="ignore"):  # inf * sin(0) on no-return beams, zeroed next
+        pts = np.stack([ranges * np.cos(ANGLES), ranges * np.sin(ANGLES)], axis=1)
     pts[~good] = 0.0
     mask, _ = structure_mask(pts, good, runs, link, True, 2 * math.pi / B, P)
     cands = body_candidates(ranges, good, link, mask, mask, True, RMAX, P)
