@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,6 +21,7 @@ import numpy as np
 from agent.navigator import Navigator
 from agent.params import NavigatorParams, VelocityMode
 from agent.scan import ScanInput
+from deploy.bench_sim import machine_info
 
 __all__ = ["BenchScene", "add_arguments", "baseline_static", "make_scene", "run", "time_calls"]
 
@@ -103,20 +102,6 @@ def time_calls(fn: Callable[[], object], n: int, warmup: int) -> np.ndarray:
     return out
 
 
-def _machine() -> dict[str, object]:
-    cpu = platform.processor() or "unknown"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return {"platform": platform.platform(), "python": platform.python_version(),
-            "cpu": cpu, "cores": os.cpu_count(), "numpy": np.__version__}
-
-
 def _plan_case(beams: int, fraction: float, mode: VelocityMode, plans: int,
                warmup: int) -> np.ndarray:
     scene = make_scene(beams, fraction, np.random.default_rng(beams + int(fraction * 100)))
@@ -154,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         rows.append({"beams": beams, "moving_fraction": fraction, "mode": mode,
                      "median_ms": med, "p90_ms": float(np.percentile(t, 90)),
                      "p99_ms": float(np.percentile(t, 99)), "ratio": med / base_ms})
-    report = {"machine": _machine(), "baseline_ms": base_ms, "plans": plans, "cases": rows}
+    report = {"machine": machine_info(), "baseline_ms": base_ms, "plans": plans, "cases": rows}
     if args.json:
         print(json.dumps(report))
         return 0

@@ -27,7 +27,7 @@ import numpy as np
 
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_from_mapping
 
-from .bench_planner import _machine
+from .bench_sim import machine_info
 from .launcher import scenario_path
 from .offline import run_offline
 
@@ -301,7 +301,7 @@ def _load_doc(path: Path) -> dict:
     runs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     seeds = max((r["seed_index"] + 1 for r in runs), default=0)
     return {"config": {"seeds": seeds, "command": f"(journal {path.name})",
-                       "machine": _machine(), "wall_s": sum(r["wall_s"] for r in runs),
+                       "machine": machine_info(), "wall_s": sum(r["wall_s"] for r in runs),
                        "runner": "deploy.offline.run_offline (in-process lockstep)"},
             "runs": runs}
 
@@ -336,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
     config = {"seeds": args.seeds, "scenarios": list(args.scenarios),
               "policies": list(args.policies), "duration_cap_s": args.duration,
               "command": _command(args),
-              "machine": _machine(), "wall_s": time.perf_counter() - started,
+              "machine": machine_info(), "wall_s": time.perf_counter() - started,
               "runner": "deploy.offline.run_offline (in-process lockstep)"}
     _write(args.out, runs, config)
     return 0

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from schemas.scenario import ScenarioError, circle_swap_scenario
 
-from .bench_planner import _machine
+from .bench_sim import machine_info
 from .bench_suite import POLICIES, Case, execute, positive_float, positive_int, seed_variant
 
 __all__ = ["add_arguments", "parse_sizes", "run", "swap_rows"]
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     command = (f"insetnav bench swap --n {','.join(map(str, args.n))} --seeds {args.seeds} "
                f"--policies {' '.join(args.policies)}"
                + (f" --duration {args.duration:g}" if args.duration is not None else ""))
-    config = {"command": command, "seeds": args.seeds, "machine": _machine(),
+    config = {"command": command, "seeds": args.seeds, "machine": machine_info(),
               "wall_s": time.perf_counter() - started}
     rows = swap_rows(runs, rate)
     args.out.mkdir(parents=True, exist_ok=True)
