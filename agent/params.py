@@ -83,7 +83,6 @@ class NavigatorParams(BaseModel):
     goal_tolerance: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     pose_timeout_s: float = Field(0.25, gt=0.0, allow_inf_nan=False)
     scan_timeout_s: float = Field(0.6, gt=0.0, allow_inf_nan=False)
-    goal_required: bool = True
     perception: PerceptionParams = PerceptionParams()
 
     @model_validator(mode="after")

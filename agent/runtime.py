@@ -71,8 +71,8 @@ class AgentRuntime:
         self.estops: dict[str, bool] = {}
         self._pending_scan: tuple[LaserScan, float] | None = None
         self._plan_stamp: float | None = None   # scan stamp of the adopted waypoint
-        self._plan_wall: float | None = None    # when that plan finished (for latency)
-        self._latency_open = False
+        # when the scan of the newest plan arrived, until its first command is out (latency)
+        self._plan_wall: float | None = None
         self._last_input_wall: float | None = None
         self._last_cmd: tuple[float, float] = (0.0, 0.0)
         self._seq = 0
@@ -187,7 +187,6 @@ class AgentRuntime:
             self.stats.deadline_misses += 1
         self._plan_stamp = scan.stamp
         self._plan_wall = arrived_wall
-        self._latency_open = True
         self._state = "holding" if result.status == "holding" else "navigating"
         return self._plan_info(scan.stamp, pose, result, compute_ms)
 
@@ -237,9 +236,9 @@ class AgentRuntime:
         elif self._state in ("stale", "arrived", "estop", "waiting"):
             self._state = "navigating"
         cmd = self._command(stamp, v, omega)
-        if self._latency_open and self._plan_wall is not None:
+        if self._plan_wall is not None:
             self.stats.latency_ms.append((self._clock() - self._plan_wall) * 1e3)
-            self._latency_open = False
+            self._plan_wall = None
         return cmd
 
     def _command(self, stamp: float, v: float, omega: float, answers: bool = True) -> Twist2D:
