@@ -82,6 +82,8 @@ class NavigatorParams(BaseModel):
     stall_progress_m: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     goal_tolerance: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     pose_timeout_s: float = Field(0.25, gt=0.0, allow_inf_nan=False)
+    #: m: a pose farther than v_max * dt + this from the previous one is a mocap glitch
+    pose_jump_m: float = Field(0.1, gt=0.0, allow_inf_nan=False)
     scan_timeout_s: float = Field(0.6, gt=0.0, allow_inf_nan=False)
     perception: PerceptionParams = PerceptionParams()
 

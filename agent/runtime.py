@@ -70,6 +70,8 @@ class AgentRuntime:
         self.goal_tolerance = params.goal_tolerance
         self.estops: dict[str, bool] = {}
         self._pending_scan: tuple[LaserScan, float] | None = None
+        self._last_scan_stamp: float | None = None
+        self._jump_since: float | None = None  # stamp of the first pose of a pending jump
         self._plan_stamp: float | None = None   # scan stamp of the adopted waypoint
         # when the scan of the newest plan arrived, until its first command is out (latency)
         self._plan_wall: float | None = None
@@ -103,7 +105,16 @@ class AgentRuntime:
         return any(self.estops.values())
 
     def on_scan(self, msg: LaserScan) -> PlanInfo | None:
-        """Plan on the newest scan; if the pose at its stamp has not arrived yet, wait for it."""
+        """Plan on the newest scan; if the pose at its stamp has not arrived yet, wait for it.
+
+        A scan not newer than the last one received (a duplicate, or one overtaken on the
+        wire) is dropped unanswered: planning on it would replace a newer plan by an older
+        view of the world.
+        """
+        if self._last_scan_stamp is not None and msg.stamp <= self._last_scan_stamp:
+            self.rejected["scan/out_of_order"] += 1
+            return None
+        self._last_scan_stamp = msg.stamp
         self._pending_scan = (msg, self._clock())
         self._last_input_wall = self._pending_scan[1]
         return self._try_plan()
@@ -111,11 +122,41 @@ class AgentRuntime:
     def on_pose(self, msg: Pose2D) -> tuple[Twist2D, PlanInfo | None]:
         """Control against the adopted waypoint; also completes a scan waiting for this pose."""
         self._last_input_wall = self._clock()
+        if not self._plausible(msg):
+            return self._command(msg.stamp, 0.0, 0.0), self._drop_pending_scan(msg.stamp)
         if not self.poses.add(msg.stamp, msg.x, msg.y, msg.yaw):
             self.rejected["pose/out_of_order"] += 1
             return self._command(msg.stamp, 0.0, 0.0), None
         plan = self._try_plan()
         return self._control(msg), plan
+
+    def _plausible(self, msg: Pose2D) -> bool:
+        """False for a pose farther from the last than the robot can drive (a mocap glitch:
+        labels swapped, a marker jumped), which is dropped and answered with a stop.
+
+        A jump that persists for longer than ``pose_timeout_s`` is the robot's real place
+        (it was carried, or tracking re-acquired it): the history restarts there and the
+        plan is dropped, so the robot moves again only on a scan taken from there.
+        """
+        last_stamp = self.poses.newest_stamp
+        if last_stamp is None or msg.stamp <= last_stamp:
+            return True  # the first pose, or out of order (refused by the buffer)
+        last = self.poses.newest()
+        jump = math.hypot(msg.x - last[0], msg.y - last[1])
+        if jump <= self.params.v_max * (msg.stamp - last_stamp) + self.params.pose_jump_m:
+            self._jump_since = None
+            return True
+        if self._jump_since is None:
+            self._jump_since = msg.stamp
+        if msg.stamp - self._jump_since <= self.params.pose_timeout_s:
+            self.rejected["pose/implausible_jump"] += 1
+            return False
+        self.rejected["pose/relocalised"] += 1
+        self._jump_since = None
+        self.poses = PoseBuffer()
+        self.navigator.hold()
+        self._plan_stamp = None
+        return True
 
     def watchdog(self) -> Twist2D | None:
         """A zero command when no input at all arrived within the pose timeout (wall clock)."""
@@ -131,6 +172,22 @@ class AgentRuntime:
         return self._command(self.poses.newest_stamp or 0.0, 0.0, 0.0, answers=False)
 
     # -- planning -------------------------------------------------------------------
+    def _drop_pending_scan(self, glitch_stamp: float) -> PlanInfo | None:
+        """A scan waiting for the pose that just came as a glitch is answered holding: the
+        robot's place at that instant is unknown (lockstep can rely on one answer per scan
+        once a pose at or after its stamp was delivered)."""
+        if self._pending_scan is None or self._pending_scan[0].stamp > glitch_stamp:
+            return None
+        return self._no_pose_answer(self._pending_scan[0].stamp)
+
+    def _no_pose_answer(self, stamp: float) -> PlanInfo | None:
+        self._pending_scan = None
+        self.rejected["scan/no_pose_at_stamp"] += 1
+        self.navigator.hold()
+        self._state = "holding"
+        newest = self.poses.newest()
+        return None if newest is None else self._holding_info(stamp, newest)
+
     def _try_plan(self) -> PlanInfo | None:
         if self._pending_scan is None:
             return None
@@ -138,19 +195,14 @@ class AgentRuntime:
         newest = self.poses.newest_stamp
         if newest is None:
             return None
-        if scan.stamp > newest:
-            if scan.stamp - newest <= self.params.pose_timeout_s:
-                return None  # the pose for this instant is still on its way
-            self._pending_scan = None
-            self.rejected["scan/no_pose_at_stamp"] += 1
-            self.navigator.hold()
-            return None
+        if scan.stamp > newest and scan.stamp - newest <= self.params.pose_timeout_s:
+            return None  # the pose for this instant is still on its way
         self._pending_scan = None
-        pose = self.poses.at(scan.stamp, self.params.pose_timeout_s)
+        pose = (self.poses.at(scan.stamp, self.params.pose_timeout_s)
+                if scan.stamp <= newest else None)
         if pose is None:
-            self.rejected["scan/no_pose_at_stamp"] += 1
-            self.navigator.hold()
-            return None
+            # Answered (holding) like every consumed scan, so lockstep never waits for it.
+            return self._no_pose_answer(scan.stamp)
         return self._plan(scan, pose, arrived_wall)
 
     def _plan(self, scan: LaserScan, pose: np.ndarray, arrived_wall: float) -> PlanInfo:

@@ -30,6 +30,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from schemas.errors import ScenarioError
+from schemas.faults import FaultConfig
 from schemas.generate import circle_swap_positions, obstacle_clearance, random_positions
 
 if sys.version_info >= (3, 11):
@@ -269,6 +270,7 @@ class Scenario(_Config):
     robots: list[RobotConfig] = []
     humans: list[HumanConfig] = []
     generate: GenerateConfig | None = None
+    faults: FaultConfig = FaultConfig()
 
     @model_validator(mode="wrap")
     @classmethod
@@ -344,7 +346,8 @@ def _check(s: Scenario) -> None:
                 raise ValueError(f"humans[{i}].waypoints[{k}]: outside the bounds")
 
 
-_TABLES: Final = frozenset({"world", "sensor", "robot_defaults", "agent", "sim", "generate"})
+_TABLES: Final = frozenset({"world", "sensor", "robot_defaults", "agent", "sim", "generate",
+                            "faults"})
 _TAGS: Final = frozenset({"circle", "segment"})
 
 

@@ -49,6 +49,8 @@ from schemas.scenario import Scenario, ScenarioError, load_scenario
 
 from .build import lidar_spec, world_from_scenario
 from .errors import SimError
+from .inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery
+from .ledger import AnswerLedger
 from .people import Liveness, People
 from .world import World
 
@@ -88,8 +90,9 @@ class SimNode:
         bus.subscribe(self.inbox, keys.robot_cmd_vel("*"), Twist2D, "cmd_vel",
                       keep_every=backlog)
         bus.subscribe(self.inbox, keys.human_cmd_vel("*"), Twist2D, "human_cmd_vel")
-        if lockstep:  # plans only matter here as lockstep answers
-            bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=backlog)
+        # plans: lockstep answers, and every adopted set for the contract monitor
+        bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan",
+                      keep_every=backlog or 8)
         bus.subscribe(self.inbox, keys.estop(), EStop, "estop", latched=True)
         bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
@@ -105,6 +108,12 @@ class SimNode:
         mocap_hz = scenario.sim.lockstep_mocap_hz if lockstep else scenario.sim.mocap_hz
         self._frame_every = max(1, round(scenario.sim.physics_hz / mocap_hz))
         self._pending_scans: list[str] = []
+        # what the wire delivers: through the fault layer when the scenario has faults
+        self.injector = (FaultInjector(scenario.faults, spec.range_min, spec.range_max,
+                                       np.random.default_rng(_fault_seed(scenario)))
+                         if scenario.faults.active() else None)
+        self._outbox: list[Delivery] = []
+        self.ledger = AnswerLedger()
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._frame_number = 0
         self._trajectory: list[tuple[float, str, float, float, float]] = []
@@ -121,6 +130,9 @@ class SimNode:
                 continue
             if isinstance(msg, EStop):
                 self._on_estop(item, msg)
+                continue
+            if isinstance(msg, PlanInfo):
+                self._on_plan(item.key, msg)
                 continue
             if not isinstance(msg, Twist2D):
                 continue
@@ -164,12 +176,13 @@ class SimNode:
             for rid in covered:
                 self.world.set_command(rid, 0.0, 0.0)
 
-    def _plans_answered(self, items: list[Received], stamp: float) -> set[str]:
-        return {self.keys.robot_id_of(i.key) or "" for i in items
-                if i.name == "plan" and isinstance(i.msg, PlanInfo) and i.msg.stamp == stamp}
+    def _on_plan(self, key: str, msg: PlanInfo) -> None:
+        rid = self.keys.robot_id_of(key)
+        if rid is not None and rid in self.scan_pubs:
+            self.ledger.plan_answered(rid, msg.stamp)
 
-    def _await(self, pending: set[str], kind: str, stamp: float, stop: threading.Event) -> None:
-        """Lockstep: wait for ``kind`` answers of ``stamp`` from the live robots in ``pending``."""
+    def _await_commands(self, pending: set[str], stamp: float, stop: threading.Event) -> None:
+        """Lockstep: wait until the live robots in ``pending`` answered the pose of ``stamp``."""
         deadline = time.monotonic() + self.scenario.sim.lockstep_timeout_s
         while not stop.is_set():
             pending &= self.live.snapshot()
@@ -178,32 +191,89 @@ class SimNode:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 last = {rid: self._last_answer.get(rid) for rid in sorted(pending)}
-                _log.warning("lockstep: no %s answer for t=%.3f from %s (last answers %s)",
-                             kind, stamp, sorted(pending), last)
+                _log.warning("lockstep: no cmd_vel answer for t=%.3f from %s (last answers %s)",
+                             stamp, sorted(pending), last)
                 return
             self.inbox.wait(remaining)
-            items = self.inbox.drain()
-            answered = self._apply(items, stamp)
-            pending -= answered if kind == "cmd_vel" else self._plans_answered(items, stamp)
+            pending -= self._apply(self.inbox.drain(), stamp)
+
+    def _await_plans(self, stop: threading.Event) -> None:
+        """Lockstep: wait for every plan the delivered scans and poses make certain."""
+        deadline = time.monotonic() + self.scenario.sim.lockstep_timeout_s
+        while not stop.is_set():
+            owed = self.ledger.plans_due(self.live.snapshot())
+            if not owed:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                _log.warning("lockstep: no plan answer from %s", owed)
+                for rid in owed:
+                    self.ledger.forget(rid)
+                return
+            self.inbox.wait(remaining)
+            self._apply(self.inbox.drain(), None)
 
     # -- outputs ----------------------------------------------------------------------
-    def _publish_frame(self) -> None:
+    def _capture_frame(self) -> None:
+        """The mocap system sees every body now; the frame goes out through the faults."""
         snap = self.world.snapshot()
         self._frame_number += 1
-        bodies = [MocapBody(name=body_id, x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
-                  for body_id, p in zip(snap.ids, snap.poses, strict=True)]
-        self.frame_pub.put(MocapFrame(stamp=self.world.t, frame_number=self._frame_number,
-                                      bodies=bodies))
+        if self.injector is not None:
+            self.injector.frame(self.world.t, self._frame_number, snap.ids, snap.poses)
+        else:
+            self._outbox.append(FrameDelivery(self.world.t, self._frame_number, snap.ids,
+                                              snap.poses, np.zeros(len(snap.ids), bool)))
 
-    def _publish_scans(self, due_scans: list[str]) -> list[str]:
+    def _capture_scans(self, due_scans: list[str]) -> None:
         due = [rid for rid in due_scans if rid in self.scan_pubs]
         if not due:
-            return due
-        ranges = self.world.scans(due)
-        for rid, row in zip(due, ranges, strict=True):
-            self.scan_pubs[rid].put(LaserScan(stamp=self.world.t, ranges=row,
-                                              **self._scan_template))
-        return due
+            return
+        t = self.world.t
+        for rid, row in zip(due, self.world.scans(due), strict=True):
+            if self.injector is not None:
+                self.injector.scan(rid, t, row)
+            else:
+                self._outbox.append(ScanDelivery(rid, t, row))
+
+    def _released(self) -> list[Delivery]:
+        out, self._outbox = self._outbox, []
+        if self.injector is not None:
+            out.extend(self.injector.due(self.world.t))
+        return out
+
+    def _publish(self, item: Delivery) -> None:
+        if isinstance(item, FrameDelivery):
+            bodies = [MocapBody(name=name, x=float(p[0]), y=float(p[1]), yaw=float(p[2]),
+                                occluded=bool(hidden))
+                      for name, p, hidden in zip(item.names, item.poses, item.occluded,
+                                                 strict=True)]
+            self.frame_pub.put(MocapFrame(stamp=item.stamp, frame_number=item.frame_number,
+                                          bodies=bodies))
+        else:
+            self.scan_pubs[item.robot_id].put(LaserScan(stamp=item.stamp, ranges=item.ranges,
+                                                        **self._scan_template))
+
+    def _deliver_lockstep(self, stop: threading.Event) -> None:
+        """Publish what the wire releases now; wait for the answers it makes certain.
+
+        Each frame is answered before the next goes out; scans go out together and their
+        plans are awaited together (the agents plan in parallel), except that a second scan
+        of one robot in the same batch waits for the first one's plan (an agent keeps only
+        the newest message of a key, so it would never see the first)."""
+        batch: set[str] = set()
+        for item in self._released():
+            if isinstance(item, FrameDelivery):
+                self._publish(item)
+                answering = self.ledger.frame(item, self.robot_ids)
+                self._await_commands(answering, item.stamp, stop)
+                continue
+            if item.robot_id in batch:
+                self._await_plans(stop)
+                batch.clear()
+            self._publish(item)
+            self.ledger.scan(item.robot_id, item.stamp)
+            batch.add(item.robot_id)
+        self._await_plans(stop)
 
     def _publish_state(self) -> None:
         snap = self.world.snapshot()
@@ -254,16 +324,16 @@ class SimNode:
             self._pending_scans.extend(r for r in world.due_scans()
                                        if r not in self._pending_scans)
             if frame_step:
-                self._publish_frame()
-                self._await(set(self.robot_ids), "cmd_vel", world.t, stop)
-                due = self._publish_scans(self._pending_scans)
+                self._capture_frame()
+                self._capture_scans(self._pending_scans)
                 self._pending_scans = []
-                if due:
-                    self._await(set(due), "plan", world.t, stop)
+            self._deliver_lockstep(stop)
         else:
             if frame_step:
-                self._publish_frame()
-            self._publish_scans(world.due_scans())
+                self._capture_frame()
+            self._capture_scans(world.due_scans())
+            for item in self._released():
+                self._publish(item)
             self._apply(self.inbox.drain(), None)
         if world.step_index % self._state_every == 0:
             self._publish_state()
@@ -310,6 +380,12 @@ class SimNode:
             out.write("t,id,x,y,yaw\n")
             for t, body_id, x, y, yaw in self._trajectory:
                 out.write(f"{t:.4f},{body_id},{x:.6f},{y:.6f},{yaw:.6f}\n")
+
+
+def _fault_seed(scenario: Scenario) -> int:
+    """The faults' own stream, so switching faults on leaves the world's draws unchanged."""
+    seed = scenario.faults.seed
+    return scenario.seed + 104729 if seed is None else seed
 
 
 def main(config: zenoh.Config, keys: KeySpace, scenario: Scenario, *, lockstep: bool,
