@@ -72,6 +72,7 @@ class AgentRuntime:
         self._pending_scan: tuple[LaserScan, float] | None = None
         self._last_scan_stamp: float | None = None
         self._jump_since: float | None = None  # stamp of the first pose of a pending jump
+        self._glitch_stamp: float | None = None  # stamp of the newest pose dropped as a jump
         self._plan_stamp: float | None = None   # scan stamp of the adopted waypoint
         # when the scan of the newest plan arrived, until its first command is out (latency)
         self._plan_wall: float | None = None
@@ -148,6 +149,7 @@ class AgentRuntime:
             return True
         if self._jump_since is None:
             self._jump_since = msg.stamp
+        self._glitch_stamp = msg.stamp
         if msg.stamp - self._jump_since <= self.params.pose_timeout_s:
             self.rejected["pose/implausible_jump"] += 1
             return False
@@ -195,7 +197,9 @@ class AgentRuntime:
         newest = self.poses.newest_stamp
         if newest is None:
             return None
-        if scan.stamp > newest and scan.stamp - newest <= self.params.pose_timeout_s:
+        # a pose at or after the stamp that came as a glitch settles it as well (no pose)
+        seen = max(newest, self._glitch_stamp or newest)
+        if scan.stamp > seen and scan.stamp - newest <= self.params.pose_timeout_s:
             return None  # the pose for this instant is still on its way
         self._pending_scan = None
         pose = (self.poses.at(scan.stamp, self.params.pose_timeout_s)

@@ -26,6 +26,7 @@ from agent.errors import InvalidParamsError
 from agent.params import params_from_mapping
 from schemas.bus import Bus, Inbox
 from schemas.connect import DEFAULT_NAMESPACE, stop_on_signals
+from schemas.faults import load_faults
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, Goal, PlanInfo, SimEvent, WorldState
 from schemas.scenario import (
@@ -305,6 +306,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--policy", choices=("invariant_set", "decoupled"),
                         help="navigation policy of every agent (overrides the scenario's "
                         "[agent] policy; default invariant_set)")
+    parser.add_argument("--faults", type=Path, metavar="FILE",
+                        help="switch on fault injection from a TOML fault table "
+                        "(replaces the scenario's [faults]; see schemas/faults.py)")
     parser.set_defaults(func=run)
 
 
@@ -324,6 +328,8 @@ def _load(args: argparse.Namespace) -> Scenario:
         update["seed"] = args.seed
     if args.policy is not None:
         update["agent"] = {**scenario.agent, "policy": args.policy}
+    if args.faults is not None:
+        update["faults"] = load_faults(args.faults)
     return scenario.model_copy(update=update) if update else scenario
 
 

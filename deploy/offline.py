@@ -17,9 +17,12 @@ import numpy as np
 
 from agent.params import params_from_mapping
 from agent.runtime import AgentRuntime
-from schemas.messages import LaserScan, Pose2D
+from mocap_bridge.convert import FrameFilter
+from schemas.messages import LaserScan, MocapFrame, PlanInfo, Pose2D
 from schemas.scenario import Scenario
 from sim_world.build import lidar_spec, world_from_scenario
+from sim_world.inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
+from sim_world.world import World
 
 from .launcher import agent_params
 
@@ -32,6 +35,30 @@ class OfflineResult:
     compute_ms: list[float] = field(default_factory=list)
     statuses: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
+    faults: dict[str, int] = field(default_factory=dict)
+
+
+def _deliver(item: Delivery, runtimes: Mapping[str, AgentRuntime], world: World,
+             frames: FrameFilter, scan_fields: Mapping[str, float]) -> list[PlanInfo]:
+    """Hand one delivery to its receivers as the processes would; the plans it produced."""
+    plans: list[PlanInfo] = []
+    if isinstance(item, ScanDelivery):
+        plan = runtimes[item.robot_id].on_scan(
+            LaserScan(stamp=item.stamp, ranges=item.ranges, **scan_fields))
+        return [plan] if plan is not None else plans
+    frame = MocapFrame(stamp=item.stamp, frame_number=item.frame_number, bodies=[])
+    if not frames.accept(frame):  # the mocap bridge's rule
+        return plans
+    for name, (x, y, yaw), hidden in zip(item.names, item.poses, item.occluded, strict=True):
+        runtime = runtimes.get(name)
+        if runtime is None or hidden:
+            continue
+        cmd, plan = runtime.on_pose(Pose2D(stamp=item.stamp, x=float(x), y=float(y),
+                                           yaw=float(yaw)))
+        world.set_command(name, cmd.v, cmd.omega)
+        if plan is not None:
+            plans.append(plan)
+    return plans
 
 
 def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | None = None,
@@ -51,31 +78,46 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
         params = params_from_mapping({**agent_params(scenario, robot), **(params_override or {})})
         runtimes[robot.id] = AgentRuntime(robot.id, params, time.perf_counter,
                                           goal=(robot.goal[0], robot.goal[1]))
-    frame_every = max(1, round(scenario.sim.physics_hz / scenario.sim.mocap_hz))
+    frame_every = max(1, round(scenario.sim.physics_hz / scenario.sim.lockstep_mocap_hz))
+    injector = (FaultInjector(scenario.faults, spec.range_min, spec.range_max,
+                              np.random.default_rng(fault_seed(scenario)))
+                if scenario.faults.active() else None)
+    frames = FrameFilter()
     result = OfflineResult(metrics={})
     statuses: dict[str, int] = {}
+    frame_number = 0
+    pending_scans: list[str] = []
     while not world.all_arrived() and world.t < scenario.duration_s:
         t = world.t
+        released: list[Delivery] = []
+        # as sim_world in lockstep: a scan waits for the next mocap frame
+        pending_scans.extend(r for r in world.due_scans() if r in runtimes
+                             and r not in pending_scans)
+        due: list[str] = []
         if world.step_index % frame_every == 0:
+            due, pending_scans = pending_scans, []
             snap = world.snapshot()
-            for body_id, pose in zip(snap.ids, snap.poses, strict=True):
-                runtime = runtimes.get(body_id)
-                if runtime is None:
-                    continue
-                x, y, yaw = pose
-                if pose_noise_std > 0.0:
-                    dx, dy = noise_rng.normal(0.0, pose_noise_std, 2)
-                    x, y = x + dx, y + dy
-                cmd, _ = runtime.on_pose(Pose2D(stamp=t, x=float(x), y=float(y), yaw=float(yaw)))
-                world.set_command(body_id, cmd.v, cmd.omega)
-        due = [rid for rid in world.due_scans() if rid in runtimes]
-        if due:
-            for rid, row in zip(due, world.scans(due), strict=True):
-                plan = runtimes[rid].on_scan(LaserScan(stamp=t, ranges=row, **scan_fields))
-                if plan is not None:
-                    statuses[plan.status] = statuses.get(plan.status, 0) + 1
-                    if plan.compute_ms > 0:
-                        result.compute_ms.append(plan.compute_ms)
+            frame_number += 1
+            poses = snap.poses.copy()
+            if pose_noise_std > 0.0:
+                poses[:, :2] += noise_rng.normal(0.0, pose_noise_std, (len(poses), 2))
+            if injector is None:
+                released.append(FrameDelivery(t, frame_number, snap.ids, poses,
+                                              np.zeros(len(poses), bool)))
+            else:
+                injector.frame(t, frame_number, snap.ids, poses)
+        for rid, row in zip(due, world.scans(due) if due else [], strict=True):
+            if injector is None:
+                released.append(ScanDelivery(rid, t, row))
+            else:
+                injector.scan(rid, t, row)
+        if injector is not None:
+            released.extend(injector.due(t))
+        for item in released:
+            for plan in _deliver(item, runtimes, world, frames, scan_fields):
+                statuses[plan.status] = statuses.get(plan.status, 0) + 1
+                if plan.compute_ms > 0:
+                    result.compute_ms.append(plan.compute_ms)
         world.step()
     values = np.asarray(result.compute_ms)
     planner = {
@@ -87,5 +129,6 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
     rejected = sum(sum(r.rejected.values()) for r in runtimes.values())
     result.metrics = world.metrics.to_dict(planner=planner, messages={"rejected": rejected})
     result.statuses = statuses
+    result.faults = dict(injector.counts) if injector is not None else {}
     result.wall_s = time.perf_counter() - started
     return result

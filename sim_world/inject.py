@@ -21,10 +21,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from schemas.faults import FaultConfig
+from schemas.scenario import Scenario
 
 from .errors import InvalidInputError
 
-__all__ = ["FaultInjector", "FrameDelivery", "ScanDelivery"]
+__all__ = ["FaultInjector", "FrameDelivery", "ScanDelivery", "fault_seed"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,12 @@ class FrameDelivery:
 
 
 Delivery = ScanDelivery | FrameDelivery
+
+
+def fault_seed(scenario: Scenario) -> int:
+    """The faults' own stream, so switching faults on leaves the world's draws unchanged."""
+    seed = scenario.faults.seed
+    return scenario.seed + 104729 if seed is None else seed
 
 
 class FaultInjector:
@@ -165,18 +172,18 @@ class FaultInjector:
         rng = self._rng
         release = t + delay_s + (rng.uniform(0.0, jitter_s) if jitter_s else 0.0)
         if delay_s or jitter_s:
-            self.counts[f"{stream.split('/')[0]}/delayed"] += 1
+            self.counts[f"{_kind(stream)}/delayed"] += 1
         held = self._held.pop(stream, None)
         if held is None and reorder and rng.random() < reorder:
             self._held[stream] = item  # goes out right after the next one of its stream
-            self.counts[f"{stream.split('/')[0]}/reordered"] += 1
+            self.counts[f"{_kind(stream)}/reordered"] += 1
             return
         self._push(release, item)
         if held is not None:
             self._push(release, held)
         if duplicate and rng.random() < duplicate:
             self._push(release, replace(item))
-            self.counts[f"{stream.split('/')[0]}/duplicated"] += 1
+            self.counts[f"{_kind(stream)}/duplicated"] += 1
 
     def _schedule(self, stream: str, t: float, item: Delivery) -> None:
         held = self._held.pop(stream, None)
@@ -187,3 +194,7 @@ class FaultInjector:
     def _push(self, release: float, item: Delivery) -> None:
         self._seq += 1
         heapq.heappush(self._queue, (release, self._seq, item))
+
+
+def _kind(stream: str) -> str:
+    return "scan" if stream.startswith("scan/") else "pose"

@@ -8,9 +8,10 @@ receivers' documented ones:
 * the mocap bridge drops a frame whose number or stamp does not advance
   (:class:`mocap_bridge.convert.FrameFilter`) and publishes no pose for an occluded body;
   an agent answers every pose it gets with a command stamped ``answers_stamp``;
-* an agent drops, unanswered, a scan not newer than the last one it received, and answers
-  every other scan with a PlanInfo once it has a pose at or after the scan's stamp
-  (planned, or holding when that pose is missing or a glitch: :mod:`agent.runtime`).
+* an agent drops, unanswered, a scan not newer than the last one it received, keeps only
+  the newest-arrived of the scans it has not read yet, and answers the scan it keeps with a
+  PlanInfo once it has a pose at or after the scan's stamp (planned, or holding when that
+  pose is missing or a glitch: :mod:`agent.runtime`).
 
 Pure: no clock, no I/O.
 """
@@ -31,8 +32,7 @@ class AnswerLedger:
         self._frame_number: int | None = None
         self._frame_stamp: float | None = None
         self._pose_stamp: dict[str, float] = {}
-        self._scan_stamp: dict[str, float] = {}
-        self._owed: dict[str, float] = {}
+        self._owed: dict[str, tuple[float, float]] = {}  # stamps of the scans owed a plan
         self._answered: dict[str, float] = {}
 
     def frame(self, frame: FrameDelivery, robots: Iterable[str]) -> set[str]:
@@ -49,23 +49,38 @@ class AnswerLedger:
         return seen
 
     def scan(self, robot_id: str, stamp: float) -> None:
-        """A scan of ``robot_id`` stamped ``stamp`` went out."""
-        if stamp <= self._scan_stamp.get(robot_id, -1.0):
-            return  # dropped by the agent, unanswered
-        self._scan_stamp[robot_id] = stamp
-        self._owed[robot_id] = stamp  # an older one still owed is superseded (newest-only)
+        """A scan of ``robot_id`` stamped ``stamp`` went out.
+
+        Scans sent while one is still owed may reach the agent in either order, and it
+        keeps the newest message of a key only: it answers one of them, any one. So the
+        debt is the interval of their stamps, paid by any answer inside it, and certain
+        once a pose at or after the newest of them was delivered."""
+        owed = self._owed.get(robot_id)
+        if owed is None:
+            if stamp <= self._answered.get(robot_id, -1.0):
+                return  # older than a scan the agent already answered: dropped unanswered
+            self._owed[robot_id] = (stamp, stamp)
+        else:
+            self._owed[robot_id] = (min(owed[0], stamp), max(owed[1], stamp))
 
     def plan_answered(self, robot_id: str, stamp: float) -> None:
         if stamp >= self._answered.get(robot_id, -1.0):
             self._answered[robot_id] = stamp
-        if self._owed.get(robot_id, float("inf")) <= stamp:
+        owed = self._owed.get(robot_id)
+        if owed is not None and stamp >= owed[0]:
             del self._owed[robot_id]
 
     def plans_due(self, live: Iterable[str]) -> dict[str, float]:
-        """Owed plans of live robots that the delivered poses make certain: robot -> stamp."""
-        return {rid: stamp for rid in live
-                if (stamp := self._owed.get(rid)) is not None
-                and self._pose_stamp.get(rid, -1.0) >= stamp}
+        """Owed plans of live robots that the delivered poses make certain: robot -> the
+        newest scan stamp owed."""
+        return {rid: owed[1] for rid in live
+                if (owed := self._owed.get(rid)) is not None
+                and self._pose_stamp.get(rid, -1.0) >= owed[1]}
+
+    def describe(self, robots: Iterable[str]) -> str:
+        """What the ledger knows of ``robots`` (for a warning)."""
+        return "; ".join(f"{rid}: owed {self._owed.get(rid)}, pose {self._pose_stamp.get(rid)}, "
+                         f"answered {self._answered.get(rid)}" for rid in robots)
 
     def forget(self, robot_id: str) -> None:
         """The robot's agent went away (or was given up on): it owes nothing."""

@@ -49,7 +49,7 @@ from schemas.scenario import Scenario, ScenarioError, load_scenario
 
 from .build import lidar_spec, world_from_scenario
 from .errors import SimError
-from .inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery
+from .inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
 from .ledger import AnswerLedger
 from .people import Liveness, People
 from .world import World
@@ -110,7 +110,7 @@ class SimNode:
         self._pending_scans: list[str] = []
         # what the wire delivers: through the fault layer when the scenario has faults
         self.injector = (FaultInjector(scenario.faults, spec.range_min, spec.range_max,
-                                       np.random.default_rng(_fault_seed(scenario)))
+                                       np.random.default_rng(fault_seed(scenario)))
                          if scenario.faults.active() else None)
         self._outbox: list[Delivery] = []
         self.ledger = AnswerLedger()
@@ -206,7 +206,8 @@ class SimNode:
                 return
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                _log.warning("lockstep: no plan answer from %s", owed)
+                _log.warning("lockstep: no plan answer from %s (%s)", owed,
+                             self.ledger.describe(owed))
                 for rid in owed:
                     self.ledger.forget(rid)
                 return
@@ -380,12 +381,6 @@ class SimNode:
             out.write("t,id,x,y,yaw\n")
             for t, body_id, x, y, yaw in self._trajectory:
                 out.write(f"{t:.4f},{body_id},{x:.6f},{y:.6f},{yaw:.6f}\n")
-
-
-def _fault_seed(scenario: Scenario) -> int:
-    """The faults' own stream, so switching faults on leaves the world's draws unchanged."""
-    seed = scenario.faults.seed
-    return scenario.seed + 104729 if seed is None else seed
 
 
 def main(config: zenoh.Config, keys: KeySpace, scenario: Scenario, *, lockstep: bool,
