@@ -20,6 +20,7 @@ BENCHES: dict[str, str] = {
     "perception": "deploy.bench_perception",
     "suite": "deploy.bench_suite",
     "swap": "deploy.bench_swap",
+    "soak": "deploy.bench_soak",
 }
 
 

@@ -40,7 +40,8 @@ from schemas.errors import DecodeError
 from schemas.keys import DEFAULT_NAMESPACE, KeySpace
 from schemas.messages import AgentStatus
 
-__all__ = ["ProcSample", "add_arguments", "free_port", "proc_sample", "role_of", "run"]
+__all__ = ["ProcSample", "add_arguments", "child_argvs", "free_port", "proc_sample",
+           "role_of", "run", "wait_port"]
 
 _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 _RT = re.compile(r"stepped ([\d.]+) s sim time in ([\d.]+) s wall: ([\d.]+)x real time")
@@ -96,8 +97,8 @@ def role_of(cmdline: list[str]) -> str | None:
         sub[0] if sub else "")
 
 
-def _children(parent: int) -> dict[int, str]:
-    """Direct children of ``parent`` with their roles (read from /proc)."""
+def child_argvs(parent: int) -> dict[int, list[str]]:
+    """Direct children of ``parent`` with their command lines (read from /proc)."""
     out = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -110,10 +111,14 @@ def _children(parent: int) -> dict[int, str]:
             argv = (entry / "cmdline").read_bytes().decode().split("\0")
         except (OSError, ValueError):
             continue
-        role = role_of(argv)
-        if role is not None:
-            out[int(entry.name)] = role
+        out[int(entry.name)] = argv
     return out
+
+
+def _children(parent: int) -> dict[int, str]:
+    """Direct children of ``parent`` that are ``insetnav`` processes, with their roles."""
+    roles = {pid: role_of(argv) for pid, argv in child_argvs(parent).items()}
+    return {pid: role for pid, role in roles.items() if role is not None}
 
 
 @dataclass
@@ -164,7 +169,8 @@ def _usage(watch: _Watch, role: str, warmup_s: float) -> tuple[float, float, flo
     return float(np.mean(cpu)), float(np.median(rss)), pss_mb, max(threads)
 
 
-def _wait_port(port: int, timeout_s: float) -> bool:
+def wait_port(port: int, timeout_s: float) -> bool:
+    """True once something listens on 127.0.0.1:``port`` (False after ``timeout_s``)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         with socket.socket() as sock:
@@ -188,7 +194,7 @@ def _run_case(n: int, duration: float | None, warmup_s: float, out: Path) -> dic
                                     stdin=subprocess.DEVNULL)
         try:
             session = None
-            if _wait_port(port, 30.0):
+            if wait_port(port, 30.0):
                 config = zenoh_config(ConnectOptions(connect=(f"tcp/127.0.0.1:{port}",)))
                 session = zenoh.open(config)
                 session.declare_subscriber(keys.robot_status("*"), watch.on_status)

@@ -3,13 +3,15 @@
 Opens an embedded zenoh router on loopback, starts sim_world, the mocap bridge
 and one agent process per robot, publishes the goals (latched), shows a live
 dashboard, stops when every robot arrived or the scenario timed out (or a child
-failed, or Ctrl-C), shuts every child down and writes the run folder.
+failed, or Ctrl-C), shuts every child down and writes the run folder. With ``[sim] patrol``
+it also sends each robot that arrived its next goal (see :class:`Patrol`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 import time
@@ -24,7 +26,7 @@ import zenoh
 
 from agent.errors import InvalidParamsError
 from agent.params import params_from_mapping
-from schemas.bus import Bus, Inbox
+from schemas.bus import Bus, Inbox, TypedPublisher
 from schemas.connect import DEFAULT_NAMESPACE, stop_on_signals
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, Goal, PlanInfo, SimEvent, WorldState
@@ -40,7 +42,8 @@ from .dashboard import RunView, render
 from .processes import ProcessGroup, insetnav_argv
 from .router import router_config
 
-__all__ = ["RunPlan", "agent_params", "prepare_run", "register", "run", "run_session"]
+__all__ = ["Patrol", "RunPlan", "agent_params", "prepare_run", "register", "run",
+           "run_session"]
 
 DEFAULT_SCENARIO = "reshuffle5"
 EXIT_USAGE = 2
@@ -102,6 +105,45 @@ def _planner_summary(compute_ms: list[float], statuses: dict[str, AgentStatus]) 
     }
 
 
+class Patrol:
+    """``[sim] patrol``: a robot that reached its goal gets the other end of its route next.
+
+    Arrival is judged as sim_world judges it (ground-truth centre within the robot's goal
+    tolerance, on the WorldState the launcher already reads); the new goal goes out on the
+    robot's latched goal key, as any operator goal would. A leg is one arrival; a lap is
+    a round trip (two legs). Seeing one WorldState twice counts nothing twice: the target
+    has flipped, and a patrol's ends are farther apart than the tolerance (scenario check).
+    """
+
+    def __init__(self, scenario: Scenario, pubs: dict[str, TypedPublisher[Goal]],
+                 goals: dict[str, tuple[str, str]]) -> None:
+        self._pubs = pubs
+        self._ends = {r.id: ((r.start[0], r.start[1]), (float(goals[r.id][0]),
+                                                         float(goals[r.id][1])))
+                      for r in scenario.robots}
+        self._tolerance = {r.id: r.goal_tolerance for r in scenario.resolved_robots()}
+        self._target = dict.fromkeys(self._ends, 1)  # index into _ends: 1 = the scenario goal
+        self.legs = dict.fromkeys(self._ends, 0)
+
+    def update(self, world: WorldState, view: RunView) -> None:
+        for body in world.bodies:
+            ends = self._ends.get(body.id)
+            if body.kind != "robot" or ends is None:
+                continue
+            tol = self._tolerance[body.id]
+            x, y = ends[self._target[body.id]]
+            if math.hypot(body.x - x, body.y - y) > tol:
+                continue
+            self.legs[body.id] += 1
+            self._target[body.id] ^= 1
+            x, y = ends[self._target[body.id]]
+            self._pubs[body.id].put(Goal(stamp=world.stamp, x=x, y=y, tolerance=tol))
+            view.goals[body.id] = (x, y)
+
+    def summary(self) -> dict[str, dict[str, int]]:
+        return {"legs": dict(self.legs), "laps": {r: n // 2 for r, n in self.legs.items()}}
+
+
 def run_session(plan: RunPlan, stop: threading.Event) -> int:
     """Run one session end to end; return the exit code (0: all arrived, no collision)."""
     scenario = plan.scenario
@@ -129,6 +171,7 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
             tolerance = robot.resolved(scenario.robot_defaults).goal_tolerance
             gx, gy = (float(v) for v in goals[robot.id])
             goal_pubs[robot.id].put(Goal(stamp=0.0, x=gx, y=gy, tolerance=tolerance))
+        patrol = Patrol(scenario, goal_pubs, goals) if scenario.sim.patrol else None
         try:
             if plan.record:
                 _start_recorder(group, bus, plan.out_dir, scenario_file, connect)
@@ -140,7 +183,7 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
             group.start("sim_world", insetnav_argv(
                 "sim", str(scenario_file), "--out", str(plan.out_dir),
                 *(["--lockstep"] if scenario.lockstep else []), *connect))
-            outcome = _monitor(plan, inbox, group, view, compute_ms, stop)
+            outcome = _monitor(plan, inbox, group, view, compute_ms, stop, patrol)
         finally:
             group.stop(["sim_world"], timeout_s=10.0)
             group.stop([n for n in group.children if n.startswith("agent_")])
@@ -148,7 +191,7 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
             group.stop(["recorder"], timeout_s=30.0)  # flushes and closes run.mcap
             group.shutdown()
             bus.close()
-    code = _write_metrics(plan, view, compute_ms, outcome)
+    code = _write_metrics(plan, view, compute_ms, outcome, patrol)
     if plan.record and (plan.out_dir / RECORDING).exists():
         _report(plan.out_dir)
     return code
@@ -222,7 +265,7 @@ def _absorb(inbox: Inbox, view: RunView, compute_ms: list[float]) -> str | None:
 
 
 def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
-             compute_ms: list[float], stop: threading.Event) -> str:
+             compute_ms: list[float], stop: threading.Event, patrol: Patrol | None) -> str:
     started = time.monotonic()
     live = None
     if not plan.headless:
@@ -235,6 +278,8 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
             inbox.wait(0.1)
             view.wall_elapsed_s = time.monotonic() - started
             ended = _absorb(inbox, view, compute_ms)
+            if patrol is not None and view.world is not None:
+                patrol.update(view.world, view)
             if live is not None:
                 live.update(render(view))
             if ended is not None:
@@ -255,7 +300,8 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
             live.stop()
 
 
-def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcome: str) -> int:
+def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcome: str,
+                   patrol: Patrol | None) -> int:
     world_file = plan.out_dir / "world_metrics.json"
     if not world_file.exists():
         print(f"insetnav up: the run ended ({outcome}) before sim_world wrote its metrics",
@@ -266,6 +312,8 @@ def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcom
     rejected = metrics.get("messages", {}).get("rejected", 0)
     rejected += sum(sum(s.rejected.values()) for s in view.statuses.values())
     metrics["messages"] = {"rejected": int(rejected)}
+    if patrol is not None:
+        metrics["patrol"] = patrol.summary()
     (plan.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     robots = metrics["robots"]
     arrived = sum(1 for r in robots.values() if r["reached"])
@@ -281,7 +329,11 @@ def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcom
               f"{metrics['planner']['plans']} plans; scan-to-command in the agents "
               f"{float(np.median(latencies)):.2f} ms median (of agent medians), "
               f"{worst:.2f} ms worst agent p99")
-    return 0 if metrics["success"] and outcome == "finished" else 1
+    if patrol is not None:
+        print(f"patrol: laps {patrol.summary()['laps']}")
+    # a patrol has no "finished": it ends at duration_s by design
+    ended = outcome == "finished" or (patrol is not None and outcome == "timeout")
+    return 0 if metrics["success"] and ended else 1
 
 
 def _seconds(value: float | None) -> str:

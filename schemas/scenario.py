@@ -169,6 +169,11 @@ class SimConfig(_Config):
     ``mocap_hz`` is the pose (and so control) rate in real time, as a Vicon system
     delivers it; lockstep runs use ``lockstep_mocap_hz`` instead, with every scan taken
     on a mocap frame, since each frame there costs a round trip through every agent.
+
+    ``patrol``: the run never "finishes": each time a robot reaches its goal, the launcher
+    publishes its other end (start, then goal again, ...) as the new goal, so every robot
+    keeps driving until ``duration_s`` or a stop (soaks, ``insetnav bench soak``). The
+    goal switch is asynchronous to the sim, so a patrolled lockstep run is not bit-exact.
     """
 
     physics_hz: Positive = 100.0
@@ -178,6 +183,7 @@ class SimConfig(_Config):
     lockstep_timeout_s: Positive = 2.0
     state_hz: Positive = 20.0
     human_v_max: Positive = 1.2
+    patrol: bool = False
 
 
 class RobotConfig(_Config):
@@ -336,6 +342,10 @@ def _check(s: Scenario) -> None:
                 if np.linalg.norm(pts[i] - pts[j]) < rad[i] + rad[j]:
                     raise ValueError(f"robots[{i}].{key}: robot {robots[i].id} overlaps "
                                      f"{robots[j].id}")
+    for i, r in enumerate(robots):
+        if s.sim.patrol and math.dist(r.start[:2], r.goal) <= r.goal_tolerance:
+            raise ValueError(f"robots[{i}].goal: [sim].patrol needs start and goal of {r.id} "
+                             "farther apart than its goal_tolerance")
     for i, h in enumerate(s.humans):
         if h.speed > s.sim.human_v_max:
             raise ValueError(f"humans[{i}].speed: {h.speed} exceeds [sim].human_v_max")

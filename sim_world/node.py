@@ -272,10 +272,14 @@ class SimNode:
                                         value=event.relative_speed))
 
     def run(self, stop: threading.Event) -> str:
-        """Step until all robots arrived, the duration passed, or ``stop``; return why."""
+        """Step until all robots arrived, the duration passed, or ``stop``; return why.
+
+        With ``[sim] patrol`` arriving ends nothing: the launcher sends each robot that
+        arrived its next goal, and the run goes on to ``duration_s`` (or ``stop``).
+        """
         start_wall = time.monotonic()
         while not stop.is_set():
-            if self.world.all_arrived():
+            if not self.scenario.sim.patrol and self.world.all_arrived():
                 return "finished"
             if self.world.t >= self.scenario.duration_s:
                 return "timeout"

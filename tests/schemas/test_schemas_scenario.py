@@ -173,6 +173,24 @@ def test_file_errors_name_the_file(tmp_path: Path) -> None:
         load_scenario(tmp_path / "missing.toml")
 
 
+def test_patrol_is_off_by_default_and_needs_distinct_ends() -> None:
+    assert scenario_from_mapping(BASE).sim.patrol is False
+    data = copy.deepcopy(BASE)
+    data["sim"]["patrol"] = True
+    assert scenario_from_mapping(data).sim.patrol is True
+    data["sim"]["patrol"] = "yes"
+    assert err(data).startswith("t.toml: [sim].patrol:")
+    data["sim"]["patrol"] = True
+    # r2's goal within its (default 0.05 m) tolerance of its start: it would patrol in place
+    data["robots"][1]["goal"] = [2.0, -0.96]
+    assert err(data).startswith("t.toml: robots[1].goal: [sim].patrol needs start and goal")
+    data["robots"][1]["goal_tolerance"] = 0.03  # now the ends are apart by more
+    assert scenario_from_mapping(data).robots[1].goal == (2.0, -0.96)
+    data["sim"]["patrol"] = False  # without patrol, start == goal is allowed as before
+    data["robots"][1]["goal"] = [2.0, -1.0]
+    assert scenario_from_mapping(data).sim.patrol is False
+
+
 def generated(kind: str, n: int, seed: int, **extra: object) -> Scenario:
     data = {**copy.deepcopy(BASE), "robots": [], "seed": seed,
             "generate": {"kind": kind, "n": n, **extra}}
