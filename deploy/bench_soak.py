@@ -5,6 +5,8 @@ One ``insetnav up --headless --no-record`` of a small scenario, forced to lockst
 so the robots keep driving) and a sim duration far beyond the soak, stopped by the bench
 (SIGTERM to the launcher) after ``--minutes`` of wall time counted from the sim's first clock
 tick. No recorder: its file and buffers grow by design and would hide the rest.
+The default scenario is ``paper4`` (random starts and goals): its robots keep patrolling,
+whereas ``reshuffle5``'s way back (every path through the centre) jams within a few minutes.
 
 Every ``--sample-s`` seconds the bench reads /proc (:func:`deploy.bench_crowd.proc_sample`)
 for every process of the run: the launcher (with the embedded router), sim_world,
@@ -26,6 +28,7 @@ import argparse
 import json
 import math
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -317,7 +320,7 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as err:
         problem = problem or str(err)
     if problem:
-        print(f"insetnav bench soak: {problem}")
+        print(f"insetnav bench soak: {problem}", file=sys.stderr)
         return 2
     before = machine_info()
     with tempfile.TemporaryDirectory() as tmp:
@@ -331,7 +334,8 @@ def run(args: argparse.Namespace) -> int:
                     + [f"agent_{r.id}" for r in scenario.robots])
         soak, t0, t_end, code = _run_soak(scenario_file, root / "run", args)
         if math.isnan(t0):
-            print(f"insetnav bench soak: the run did not come up; see {root / 'up.log'}")
+            print(f"insetnav bench soak: the run did not come up; see {root / 'up.log'}",
+                  file=sys.stderr)
             return 1
         report = {"machine": before, "loadavg_after": machine_info()["loadavg"],
                   **_report(soak, t0, t_end, code, root / "run", args, expected)}
@@ -349,9 +353,9 @@ def run(args: argparse.Namespace) -> int:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--minutes", type=float, default=30.0,
                         help="wall minutes of soak after the sim's first tick (default 30)")
-    parser.add_argument("--scenario", default="reshuffle5",
+    parser.add_argument("--scenario", default="paper4",
                         help="ready scenario name or file; run in lockstep with patrol "
-                        "(default reshuffle5)")
+                        "(default paper4)")
     parser.add_argument("--sample-s", type=float, default=5.0,
                         help="seconds between /proc samples (default 5)")
     parser.add_argument("--warmup-s", type=float, default=60.0,

@@ -114,4 +114,4 @@ def test_soak_scenario_forces_lockstep_patrol(tmp_path: Path) -> None:
                                  ["--scenario", "no_such_scenario"]])
 def test_bad_options_exit_2_before_anything_starts(capsys, bad: list[str]) -> None:
     assert main(["bench", "soak", *bad]) == 2
-    assert "insetnav bench soak:" in capsys.readouterr().out
+    assert "insetnav bench soak:" in capsys.readouterr().err
