@@ -15,6 +15,8 @@ import math
 import sys
 import threading
 import time
+from array import array
+from collections.abc import MutableSequence
 from dataclasses import dataclass
 from datetime import datetime
 from importlib import resources
@@ -96,7 +98,7 @@ def prepare_run(scenario: Scenario, out_dir: Path) -> Path:
     return scenario_file
 
 
-def _planner_summary(compute_ms: list[float], statuses: dict[str, AgentStatus]) -> dict:
+def _planner_summary(compute_ms: MutableSequence[float], statuses: dict[str, AgentStatus]) -> dict:
     values = np.asarray(compute_ms, dtype=float)
     return {
         "plans": int(values.size),
@@ -155,7 +157,7 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
     group = ProcessGroup(plan.out_dir / "logs")
     view = RunView(scenario.name, [r.id for r in scenario.robots],
                    {r.id: tuple(r.goal) for r in scenario.robots}, scenario.lockstep)
-    compute_ms: list[float] = []
+    compute_ms = array("d")  # every plan's time; 8 bytes each, for long runs
     outcome = "stopped"
     with zenoh.open(router_config(endpoint)) as session:
         bus = Bus(session, keys)
@@ -236,14 +238,15 @@ def _goal_text(robot: RobotConfig) -> tuple[str, str]:
     return (format(robot.goal[0], ".9f"), format(robot.goal[1], ".9f"))
 
 
-def _drain(inbox: Inbox, view: RunView, compute_ms: list[float], settle_s: float) -> None:
+def _drain(inbox: Inbox, view: RunView, compute_ms: MutableSequence[float],
+           settle_s: float) -> None:
     deadline = time.monotonic() + settle_s
     while time.monotonic() < deadline:
         inbox.wait(0.05)
         _absorb(inbox, view, compute_ms)
 
 
-def _absorb(inbox: Inbox, view: RunView, compute_ms: list[float]) -> str | None:
+def _absorb(inbox: Inbox, view: RunView, compute_ms: MutableSequence[float]) -> str | None:
     """Fold new samples into the view; return "finished"/"timeout" when the sim says so."""
     ended = None
     for item in inbox.drain():
@@ -266,7 +269,8 @@ def _absorb(inbox: Inbox, view: RunView, compute_ms: list[float]) -> str | None:
 
 
 def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
-             compute_ms: list[float], stop: threading.Event, patrol: Patrol | None) -> str:
+             compute_ms: MutableSequence[float], stop: threading.Event,
+             patrol: Patrol | None) -> str:
     started = time.monotonic()
     live = None
     if not plan.headless:
@@ -301,7 +305,7 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
             live.stop()
 
 
-def _write_metrics(plan: RunPlan, view: RunView, compute_ms: list[float], outcome: str,
+def _write_metrics(plan: RunPlan, view: RunView, compute_ms: MutableSequence[float], outcome: str,
                    patrol: Patrol | None) -> int:
     world_file = plan.out_dir / "world_metrics.json"
     if not world_file.exists():

@@ -26,6 +26,7 @@ import logging
 import threading
 import time
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 import zenoh
@@ -116,7 +117,12 @@ class SimNode:
         self.ledger = AnswerLedger()
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._frame_number = 0
-        self._trajectory: list[tuple[float, str, float, float, float]] = []
+        # streamed as the run goes: a long (patrol, soak) run must not grow in memory
+        self._trajectory: TextIO | None = None
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            self._trajectory = (out_dir / "trajectories.csv").open("w")
+            self._trajectory.write("t,id,x,y,yaw\n")
         self._arrived: set[str] = set()
         self._last_answer: dict[str, float | None] = {}
 
@@ -291,8 +297,9 @@ class SimNode:
         self.clock_pub.put(Clock(stamp=self.world.t, step=self.world.step_index,
                                  lockstep=self.lockstep))
         for body_id, kind, p in zip(snap.ids, snap.kinds, snap.poses, strict=True):
-            self._trajectory.append((self.world.t, body_id, float(p[0]), float(p[1]),
-                                     float(p[2])))
+            if self._trajectory is not None:
+                self._trajectory.write(f"{self.world.t:.4f},{body_id},{p[0]:.6f},{p[1]:.6f},"
+                                       f"{p[2]:.6f}\n")
             if kind == "robot" and body_id not in self._arrived and self._reached(body_id):
                 self._arrived.add(body_id)
                 self.event_pub.put(SimEvent(stamp=self.world.t, kind="arrived", a=body_id))
@@ -377,14 +384,9 @@ class SimNode:
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "world_metrics.json").write_text(json.dumps(metrics, indent=2))
-            self._write_trajectory(self.out_dir / "trajectories.csv")
+        if self._trajectory is not None:
+            self._trajectory.close()
         return metrics
-
-    def _write_trajectory(self, path: Path) -> None:
-        with path.open("w") as out:
-            out.write("t,id,x,y,yaw\n")
-            for t, body_id, x, y, yaw in self._trajectory:
-                out.write(f"{t:.4f},{body_id},{x:.6f},{y:.6f},{yaw:.6f}\n")
 
 
 def main(config: zenoh.Config, keys: KeySpace, scenario: Scenario, *, lockstep: bool,
