@@ -88,6 +88,8 @@ class AgentRuntime:
         self._set_goal(msg.x, msg.y, msg.tolerance)
 
     def _set_goal(self, x: float, y: float, tolerance: float) -> None:
+        if self.goal == (x, y) and self.goal_tolerance == tolerance:
+            return  # the latched goal delivered again (history, reconnect): nothing new
         try:
             self.navigator.set_goal(np.array([x, y], dtype=float))
         except InvalidGoalError:

@@ -22,6 +22,7 @@ from schemas.messages import LaserScan, MocapFrame, PlanInfo, Pose2D
 from schemas.scenario import Scenario
 from sim_world.build import lidar_spec, world_from_scenario
 from sim_world.inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
+from sim_world.ledger import AnswerLedger
 from sim_world.world import World
 
 from .launcher import agent_params
@@ -36,16 +37,14 @@ class OfflineResult:
     statuses: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     faults: dict[str, int] = field(default_factory=dict)
+    #: rows (t, id, x, y, yaw) as sim_world writes trajectories.csv, with keep_trajectory
+    trajectory: list[tuple[str, ...]] = field(default_factory=list)
 
 
-def _deliver(item: Delivery, runtimes: Mapping[str, AgentRuntime], world: World,
-             frames: FrameFilter, scan_fields: Mapping[str, float]) -> list[PlanInfo]:
-    """Hand one delivery to its receivers as the processes would; the plans it produced."""
+def _deliver_frame(item: FrameDelivery, runtimes: Mapping[str, AgentRuntime], world: World,
+                   frames: FrameFilter) -> list[PlanInfo]:
+    """Hand one mocap frame to the agents as the bridge would; the plans it completed."""
     plans: list[PlanInfo] = []
-    if isinstance(item, ScanDelivery):
-        plan = runtimes[item.robot_id].on_scan(
-            LaserScan(stamp=item.stamp, ranges=item.ranges, **scan_fields))
-        return [plan] if plan is not None else plans
     frame = MocapFrame(stamp=item.stamp, frame_number=item.frame_number, bodies=[])
     if not frames.accept(frame):  # the mocap bridge's rule
         return plans
@@ -62,7 +61,7 @@ def _deliver(item: Delivery, runtimes: Mapping[str, AgentRuntime], world: World,
 
 
 def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | None = None,
-                pose_noise_std: float = 0.0) -> OfflineResult:
+                pose_noise_std: float = 0.0, keep_trajectory: bool = False) -> OfflineResult:
     """Run ``scenario`` to its end (all arrived or ``duration_s``) and return its metrics."""
     started = time.perf_counter()
     rng = np.random.default_rng(scenario.seed)
@@ -83,6 +82,8 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
                               np.random.default_rng(fault_seed(scenario)))
                 if scenario.faults.active() else None)
     frames = FrameFilter()
+    ledger = AnswerLedger()
+    state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
     result = OfflineResult(metrics={})
     statuses: dict[str, int] = {}
     frame_number = 0
@@ -113,11 +114,26 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
                 injector.scan(rid, t, row)
         if injector is not None:
             released.extend(injector.due(t))
+        plans: list[PlanInfo] = []
         for item in released:
-            for plan in _deliver(item, runtimes, world, frames, scan_fields):
+            if isinstance(item, ScanDelivery):
+                ledger.hold(item)  # as sim_world: out once the pose at its stamp is
+            else:
+                plans += _deliver_frame(item, runtimes, world, frames)
+                ledger.frame(item, runtimes)
+        for item in ledger.ready():
+            plan = runtimes[item.robot_id].on_scan(
+                LaserScan(stamp=item.stamp, ranges=item.ranges, **scan_fields))
+            plans += [plan] if plan is not None else []
+        for plan in plans:
                 statuses[plan.status] = statuses.get(plan.status, 0) + 1
                 if plan.compute_ms > 0:
                     result.compute_ms.append(plan.compute_ms)
+        if keep_trajectory and world.step_index % state_every == 0:
+            snap = world.snapshot()
+            result.trajectory.extend(
+                (f"{t:.4f}", body_id, f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}")
+                for body_id, p in zip(snap.ids, snap.poses, strict=True))
         world.step()
     values = np.asarray(result.compute_ms)
     planner = {

@@ -20,9 +20,11 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from .inject import FrameDelivery
+from .inject import FrameDelivery, ScanDelivery
 
 __all__ = ["AnswerLedger"]
+
+_MAX_WAITING = 4
 
 
 class AnswerLedger:
@@ -34,6 +36,7 @@ class AnswerLedger:
         self._pose_stamp: dict[str, float] = {}
         self._owed: dict[str, tuple[float, float]] = {}  # stamps of the scans owed a plan
         self._answered: dict[str, float] = {}
+        self._waiting: list[ScanDelivery] = []  # scans the wire holds for their pose
 
     def frame(self, frame: FrameDelivery, robots: Iterable[str]) -> set[str]:
         """The robots whose command will answer ``frame.stamp`` (empty if it is dropped)."""
@@ -47,6 +50,25 @@ class AnswerLedger:
         for rid in seen:
             self._pose_stamp[rid] = frame.stamp
         return seen
+
+    def hold(self, scan: ScanDelivery) -> None:
+        """A scan released by the fault layer; it goes out once its robot's pose has.
+
+        In lockstep a scan never reaches an agent before the pose at its stamp: otherwise
+        whether the agent plans before or after answering that pose would depend on which
+        of two messages on two paths arrives first. Per robot at most ``_MAX_WAITING`` scans
+        wait (the oldest go: an agent keeps the newest only)."""
+        self._waiting.append(scan)
+        mine = [s for s in self._waiting if s.robot_id == scan.robot_id]
+        if len(mine) > _MAX_WAITING:
+            self._waiting.remove(mine[0])
+
+    def ready(self) -> list[ScanDelivery]:
+        """The waiting scans whose robot has been sent a pose at or after their stamp."""
+        out = [s for s in self._waiting if self._pose_stamp.get(s.robot_id, -1.0) >= s.stamp]
+        if out:
+            self._waiting = [s for s in self._waiting if s not in out]
+        return out
 
     def scan(self, robot_id: str, stamp: float) -> None:
         """A scan of ``robot_id`` stamped ``stamp`` went out.
@@ -85,3 +107,4 @@ class AnswerLedger:
     def forget(self, robot_id: str) -> None:
         """The robot's agent went away (or was given up on): it owes nothing."""
         self._owed.pop(robot_id, None)
+        self._waiting = [s for s in self._waiting if s.robot_id != robot_id]

@@ -263,17 +263,20 @@ class SimNode:
     def _deliver_lockstep(self, stop: threading.Event) -> None:
         """Publish what the wire releases now; wait for the answers it makes certain.
 
-        Each frame is answered before the next goes out; scans go out together and their
-        plans are awaited together (the agents plan in parallel), except that a second scan
-        of one robot in the same batch waits for the first one's plan (an agent keeps only
-        the newest message of a key, so it would never see the first)."""
-        batch: set[str] = set()
+        Each frame is answered before the next goes out; a scan goes out once its robot has
+        been sent the pose at its stamp (:meth:`AnswerLedger.hold`). Scans go out together
+        and their plans are awaited together (the agents plan in parallel), except that a
+        second scan of one robot waits for the first one's plan (an agent keeps only the
+        newest message of a key, so it would never see the first)."""
         for item in self._released():
             if isinstance(item, FrameDelivery):
                 self._publish(item)
                 answering = self.ledger.frame(item, self.robot_ids)
                 self._await_commands(answering, item.stamp, stop)
-                continue
+            else:
+                self.ledger.hold(item)
+        batch: set[str] = set()
+        for item in self.ledger.ready():
             if item.robot_id in batch:
                 self._await_plans(stop)
                 batch.clear()
