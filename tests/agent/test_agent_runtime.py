@@ -163,3 +163,68 @@ def test_rejected_counts_merge_wire_and_runtime_reasons(rt):
     rt.on_pose(pose(0.5))
     status = rt.status(Counter({"scan/malformed": 3}))
     assert status.rejected == {"pose/out_of_order": 1, "scan/malformed": 3}
+
+
+# -- faults at the edges: what the agent does with what the wire makes of its input --------
+
+def test_a_scan_not_newer_than_the_last_is_dropped_unanswered_and_keeps_the_plan(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_pose(pose(0.2))
+    newer = rt.on_scan(scan(0.2))
+    assert newer is not None and newer.status in ("ok", "latched")
+    assert rt.on_scan(scan(0.2)) is None  # duplicate
+    assert rt.on_scan(scan(0.0)) is None  # overtaken on the wire
+    assert rt.rejected["scan/out_of_order"] == 2
+    cmd, _ = rt.on_pose(pose(0.21))
+    assert moving(cmd)  # still on the newer plan
+
+
+def test_a_scan_whose_pose_never_comes_is_answered_holding(rt):
+    rt.on_pose(pose(0.0))
+    assert rt.on_scan(scan(0.1)) is None  # its pose is on its way
+    _, answer = rt.on_pose(pose(1.0))  # a pose dropout: nothing within pose_timeout_s
+    assert answer is not None and answer.stamp == 0.1 and answer.status == "holding"
+    assert rt.rejected["scan/no_pose_at_stamp"] == 1
+    cmd, _ = rt.on_pose(pose(1.01))
+    assert not moving(cmd)
+
+
+def test_a_mocap_glitch_is_refused_with_a_stop_and_settles_a_waiting_scan(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    cmd, _ = rt.on_pose(pose(0.05, x=0.01))
+    assert moving(cmd)
+    assert rt.on_scan(scan(0.1)) is None  # waits for the pose at 0.1
+    cmd, answer = rt.on_pose(pose(0.1, x=1.2))  # labels swapped / marker jump: 1.2 m in 50 ms
+    assert not moving(cmd) and cmd.answers_stamp == 0.1
+    assert answer is not None and answer.stamp == 0.1 and answer.status == "holding"
+    assert rt.rejected["pose/implausible_jump"] == 1
+    # the true pose again: accepted (the history never took the glitch)
+    rt.on_pose(pose(0.15, x=0.02))
+    assert rt.poses.newest()[0] == pytest.approx(0.02)
+
+
+def test_a_jump_that_persists_is_the_robots_real_place_and_it_replans_from_there(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    stamps = np.arange(0.05, 0.5, 0.05)
+    cmds = [rt.on_pose(pose(float(t), x=2.0))[0] for t in stamps]
+    assert not any(moving(c) for c in cmds)  # never moves while it does not know
+    assert rt.rejected["pose/relocalised"] == 1
+    assert rt.poses.newest()[0] == 2.0
+    last = float(stamps[-1])
+    plan = rt.on_scan(scan(last))
+    assert plan is not None and plan.pose_x == pytest.approx(2.0)
+    cmd, _ = rt.on_pose(pose(last + 0.01, x=2.0))
+    assert moving(cmd)
+
+
+def test_a_latched_goal_delivered_again_changes_nothing(rt):
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    before = rt.navigator.waypoint_world
+    rt.on_goal(Goal(stamp=0.0, x=2.0, y=0.5, tolerance=rt.goal_tolerance))
+    assert rt.navigator.waypoint_world is before or np.array_equal(
+        rt.navigator.waypoint_world, before)
+    cmd, _ = rt.on_pose(pose(0.01))
+    assert moving(cmd)

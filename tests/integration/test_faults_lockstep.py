@@ -1,0 +1,101 @@
+"""Faults at the edges in a real lockstep run: the run survives, and reproduces exactly.
+
+The same scenario and faults run through real processes over zenoh and through the
+in-process lockstep (deploy/offline.py, which uses the same fault layer and answer rules)
+must give the same trajectories to the last digit written: the fault layer draws only from
+its own seeded stream, and sim_world waits for exactly the answers the faulty wire makes
+certain (sim_world/ledger.py), whatever order the processes run in.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from deploy.offline import run_offline
+from schemas.scenario import load_scenario
+
+from .conftest import REPO, free_port
+
+pytestmark = pytest.mark.integration
+
+SCENARIO = """
+name = "three_faulty"
+seed = 3
+duration_s = 60
+lockstep = true
+[world]
+bounds = [-1.6, -1.6, 1.6, 1.6]
+[sensor]
+noise_std = 0.005
+[[robots]]
+id = "r1"
+start = [-0.8, 0.0, 0.0]
+goal = [0.8, 0.0]
+[[robots]]
+id = "r2"
+start = [0.8, 0.1, 3.14159]
+goal = [-0.8, 0.1]
+[[robots]]
+id = "r3"
+start = [0.0, -0.8, 1.5708]
+goal = [0.0, 0.8]
+"""
+
+FAULTS = """
+[scan]
+loss = 0.2
+burst_hz = 0.2
+burst_s = 0.5
+delay_s = 0.05
+jitter_s = 0.05
+duplicate = 0.1
+reorder = 0.1
+noise_std = 0.01
+spurious = 0.01
+[pose]
+delay_s = 0.02
+jitter_s = 0.02
+duplicate = 0.1
+reorder = 0.1
+dropout_hz = 0.2
+dropout_s = 0.3
+swap = 0.02
+teleport = 0.02
+clock_skew_s = -0.02
+"""
+
+
+def test_every_fault_at_once_in_lockstep_completes_and_matches_the_in_process_run(tmp_path):
+    scenario_file = tmp_path / "three.toml"
+    scenario_file.write_text(SCENARIO)
+    faults_file = tmp_path / "faults.toml"
+    faults_file.write_text(FAULTS)
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "up", str(scenario_file), "--headless",
+         "--no-record", "--faults", str(faults_file), "--out", str(out),
+         "--port", str(free_port())],
+        cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["success"] and metrics["n_collisions"] == 0
+    sim_log = (out / "logs" / "sim_world.log").read_text()
+    assert "lockstep: no" not in sim_log  # never waited for an answer that could not come
+    # the faults were really on: the agents counted what the wire did to their input
+    rejected = json.loads((out / "metrics.json").read_text())["messages"]["rejected"]
+    assert rejected > 0
+
+    with (out / "trajectories.csv").open() as f:
+        rows = [tuple(r) for r in csv.reader(f)][1:]
+    scenario = load_scenario(out / "scenario.toml")
+    assert scenario.faults.scan.loss == 0.2  # --faults reached the run's scenario
+    offline = run_offline(scenario, keep_trajectory=True)
+    assert offline.faults["scan/lost"] > 0 and offline.faults["pose/teleported"] > 0
+    assert len(offline.trajectory) > 2000
+    assert rows[: len(offline.trajectory)] == offline.trajectory
