@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -28,7 +29,7 @@ def _run_scans(inj: FaultInjector, n: int, period: float = 0.2, until: float | N
     out: list[tuple[float, ScanDelivery]] = []
     dt = 0.01
     end = until if until is not None else n * period + 5.0
-    steps = int(round(end / dt))
+    steps = round(end / dt)
     next_scan = 0
     for k in range(steps + 1):
         t = k * dt
@@ -66,7 +67,7 @@ def test_bursts_lose_every_scan_for_their_length():
     assert inj.counts["scan/lost_in_burst"] == len(lost) > 0
     # losses come in runs: a burst of 1 s at 5 Hz takes about 5 scans in a row
     runs, current = [], 1
-    for a, b in zip(lost, lost[1:], strict=False):
+    for a, b in itertools.pairwise(lost):
         if math.isclose(b - a, 0.2, abs_tol=1e-6):
             current += 1
         else:
@@ -94,9 +95,9 @@ def test_duplicates_and_reorders_are_counted_and_visible_on_the_wire():
     got = [d.stamp for _, d in _run_scans(inj, 1000)]
     dups = len(got) - len(set(got))
     assert dups == inj.counts["scan/duplicated"] > 100
-    inversions = sum(1 for a, b in zip(got, got[1:], strict=False) if b < a)
+    inversions = sum(1 for a, b in itertools.pairwise(got) if b < a)
     assert inversions == inj.counts["scan/reordered"] > 100
-    assert sorted(set(got)) == [0.2 * i for i in range(1000)] or len(set(got)) == 1000
+    assert len(set(got)) == 1000  # nothing lost
 
 
 def test_noise_and_spurious_returns_change_only_what_they_should():
