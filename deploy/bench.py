@@ -21,6 +21,7 @@ BENCHES: dict[str, str] = {
     "suite": "deploy.bench_suite",
     "swap": "deploy.bench_swap",
     "soak": "deploy.bench_soak",
+    "faults": "deploy.bench_faults",
 }
 
 

@@ -117,6 +117,9 @@ def run_case(case: Case) -> dict:
         "mean_curvature": _mean([r["mean_curvature"] for r in reached]),
         "min_clearance_m": m["min_clearance_m"],
         "statuses": result.statuses,
+        "contract_violations": int(m.get("contract_violations", 0)),
+        "rejected": result.rejected,
+        "faults": result.faults,
         "compute_ms": [round(x, 4) for x in result.compute_ms],
         "robots": {rid: {k: r[k] for k in ("reached", "path_length_m", "mean_curvature")}
                    for rid, r in robots.items()},

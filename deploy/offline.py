@@ -37,6 +37,8 @@ class OfflineResult:
     statuses: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     faults: dict[str, int] = field(default_factory=dict)
+    #: what the agents rejected, by reason, summed over the robots
+    rejected: dict[str, int] = field(default_factory=dict)
     #: rows (t, id, x, y, yaw) as sim_world writes trajectories.csv, with keep_trajectory
     trajectory: list[tuple[str, ...]] = field(default_factory=list)
 
@@ -142,7 +144,10 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
         "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
         "deadline_misses": sum(r.stats.deadline_misses for r in runtimes.values()),
     }
-    rejected = sum(sum(r.rejected.values()) for r in runtimes.values())
+    for runtime in runtimes.values():
+        for reason, n in runtime.rejected.items():
+            result.rejected[reason] = result.rejected.get(reason, 0) + n
+    rejected = sum(result.rejected.values())
     result.metrics = world.metrics.to_dict(planner=planner, messages={"rejected": rejected})
     result.statuses = statuses
     result.faults = dict(injector.counts) if injector is not None else {}
