@@ -3,21 +3,35 @@
 Defaults are loopback-only: a client of the router at ``tcp/127.0.0.1:7447``
 with multicast scouting off. ``--zenoh-config FILE`` (or ``ZENOH_CONFIG``)
 replaces the defaults wholesale, for lab deployments with TLS and ACLs.
+
+A client waits for its router for as long as it takes (``--connect-timeout`` bounds
+that): a robot's process may boot before the mocap PC, and zenoh 1.x's default for a
+client is to fail at once. Once connected, zenoh reconnects a client whose router went
+away by itself; the retry period set here (0.2 s growing to 1 s) keeps a restarted
+router's outage short for everyone instead of up to 4 s after it is back.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
+import sys
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Final
+
+from .errors import SchemaError
 
 __all__ = [
     "DEFAULT_ENDPOINT",
     "DEFAULT_NAMESPACE",
     "PARENT_PID_ENV",
+    "RETRY",
     "ConnectOptions",
     "add_connect_args",
     "options_from_args",
@@ -27,6 +41,11 @@ __all__ = [
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_NAMESPACE = "insetnav"
+
+#: zenoh's ``connect/retry``: how often a client tries its router again, at start and after
+#: losing it (ms; the period grows by the factor up to the maximum)
+RETRY: Final[Mapping[str, float]] = MappingProxyType(
+    {"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2.0})
 
 
 @dataclass(frozen=True)
@@ -38,12 +57,21 @@ class ConnectOptions:
     mode: str = "client"
     namespace: str = DEFAULT_NAMESPACE
     config_file: str | None = None
+    #: how long to wait for the first connection (s); None waits for ever
+    connect_timeout_s: float | None = None
+
+    def __post_init__(self) -> None:
+        t = self.connect_timeout_s
+        if t is not None and not (math.isfinite(t) and t > 0):
+            raise SchemaError(f"connect timeout must be a positive number of seconds, got {t}")
 
     def to_args(self) -> list[str]:
         """Command-line flags that reproduce these options in a child process."""
         out = ["--namespace", self.namespace, "--mode", self.mode]
         if self.config_file:
             out += ["--zenoh-config", self.config_file]
+        if self.connect_timeout_s is not None:
+            out += ["--connect-timeout", repr(self.connect_timeout_s)]
         for endpoint in self.connect:
             out += ["--connect", endpoint]
         for endpoint in self.listen:
@@ -66,6 +94,19 @@ def add_connect_args(parser: argparse.ArgumentParser) -> None:
                        help="zenoh JSON5 config file (default $ZENOH_CONFIG); replaces defaults")
     group.add_argument("--namespace", "-n", default=DEFAULT_NAMESPACE,
                        help=f"key-space prefix NS (default {DEFAULT_NAMESPACE})")
+    group.add_argument("--connect-timeout", type=_seconds, default=None, metavar="S",
+                       help="give up when no router answers within S seconds "
+                            "(default: keep trying)")
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
 
 
 def options_from_args(args: argparse.Namespace) -> ConnectOptions:
@@ -77,11 +118,21 @@ def options_from_args(args: argparse.Namespace) -> ConnectOptions:
         mode=args.mode,
         namespace=args.namespace,
         config_file=args.zenoh_config,
+        connect_timeout_s=getattr(args, "connect_timeout", None),
     )
 
 
+def _timeout_ms(options: ConnectOptions) -> str:
+    t = options.connect_timeout_s
+    return "-1" if t is None else str(max(1, round(t * 1e3)))
+
+
 def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
-    """Build a zenoh.Config; multicast scouting is always off unless a file says otherwise."""
+    """Build a zenoh.Config; multicast scouting is always off unless a file says otherwise.
+
+    A config file keeps its own connect timeout and retry (``insetnav lab-config`` writes
+    both) unless ``--connect-timeout`` is given.
+    """
     import zenoh
 
     if options.config_file:
@@ -90,10 +141,14 @@ def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
             config.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
         if options.listen:
             config.insert_json5("listen/endpoints", json.dumps(list(options.listen)))
+        if options.connect_timeout_s is not None:
+            config.insert_json5("connect/timeout_ms", _timeout_ms(options))
         return config
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(options.mode))
     config.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
+    config.insert_json5("connect/timeout_ms", _timeout_ms(options))
+    config.insert_json5("connect/retry", json.dumps(dict(RETRY)))
     config.insert_json5("listen/endpoints", json.dumps(list(options.listen)))
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
@@ -106,21 +161,55 @@ def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
 PARENT_PID_ENV = "INSETNAV_PARENT_PID"
 
 
+#: s a signal may wait for the main thread before the process exits without it
+STUCK_EXIT_S = 2.0
+
+
 def stop_on_signals(stop: threading.Event) -> None:
     """SIGINT/SIGTERM set ``stop``, so a process leaves its loop and closes its session.
+
+    Python runs signal handlers in the main thread only, and a main thread inside
+    ``zenoh.open`` waiting for a router runs no Python at all: a watcher thread sees the
+    signal through the wakeup fd, and if no handler ran within :data:`STUCK_EXIT_S` the
+    process exits with 128 + the signal (no session is open yet, nothing to close).
 
     A child of ``insetnav up`` also stops when its launcher is gone, even if the
     launcher was killed with SIGKILL: no orphans are left driving robots.
     """
+    handled = threading.Event()
+
+    def on_signal(*_: object) -> None:
+        handled.set()
+        stop.set()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_signal)
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    threading.Thread(target=_watch_stuck, args=(read_fd, handled), daemon=True,
+                     name="signal-watch").start()
     parent = os.environ.get(PARENT_PID_ENV)
     if parent and parent.isdigit():
         threading.Thread(target=_watch_parent, args=(int(parent), stop), daemon=True,
                          name="parent-watch").start()
 
 
+def _watch_stuck(read_fd: int, handled: threading.Event) -> None:
+    while True:
+        data = os.read(read_fd, 16)
+        if not data:
+            return
+        sigs = [s for s in data if s in (signal.SIGINT, signal.SIGTERM)]
+        if sigs and not handled.wait(STUCK_EXIT_S):
+            print(f"stopped by signal {sigs[0]} while waiting for the zenoh router",
+                  file=sys.stderr, flush=True)
+            os._exit(128 + sigs[0])
+
+
 def _watch_parent(parent_pid: int, stop: threading.Event) -> None:
     while not stop.wait(0.5):
         if os.getppid() != parent_pid:
-            stop.set()
+            # through the signal path, so a main thread stuck in zenoh.open still ends
+            os.kill(os.getpid(), signal.SIGTERM)
+            return
