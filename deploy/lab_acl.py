@@ -11,6 +11,12 @@ Latched keys (goals, e-stops) travel through zenoh-ext's advanced publisher/subs
 which also use ``KEY/@adv/**`` (cache queryable, history query, publisher-detection
 liveliness tokens); verbatim ``@adv`` chunks are matched by no wildcard, so those keys are
 listed explicitly.
+
+Floods: a client allowed to write a robot's input (the sim, the mocap bridge, a robot's
+ROS 2 bridge) can still flood it. :func:`flood_limits` bounds at the router what any one
+client may push into, and what any one client receives of, each robot's scan and pose: a
+rate (zenoh ``downsampling``) and a size (``low_pass_filter``, larger than any valid
+message). The ACL alone drops a flood from a client with no rights on the key.
 """
 
 from __future__ import annotations
@@ -23,7 +29,8 @@ from schemas.keys import KeySpace, validate_id
 
 from .errors import LabConfigError
 
-__all__ = ["ROLE_TOOLS", "Grant", "Principal", "access_control", "lab_principals"]
+__all__ = ["ROLE_TOOLS", "FloodLimits", "Grant", "Principal", "access_control", "flood_limits",
+           "lab_principals"]
 
 #: message kinds of zenoh 1.x's ACL, split by who originates them
 _READ_IN: Final = ("declare_subscriber",)
@@ -145,12 +152,13 @@ def _tool(keys: KeySpace, role: str) -> Principal:
             read=(keys.robot_cmd_vel(anyr), keys.human_cmd_vel(anyr), keys.robot_plan(anyr)),
             read_latched=(keys.estop(), keys.robot_estop(anyr)),
             write=(keys.robot_scan(anyr), keys.mocap_frame(), keys.sim_state(),
-                   keys.sim_events(), keys.sim_clock()),
+                   keys.sim_events(), keys.sim_clock(), f"{ns}/sim/status"),
             tokens=(keys.alive("sim", "world"),),
             watch=(keys.alive("agent", anyr),),
         )
     elif role == "mocap":
-        grant = Grant(read=(keys.mocap_frame(),), write=(keys.robot_pose(anyr),),
+        grant = Grant(read=(keys.mocap_frame(),),
+                      write=(keys.robot_pose(anyr), f"{ns}/mocap/status"),
                       tokens=(keys.alive("mocap", "bridge"),))
     elif role == "operator":
         # goals and e-stops, and read-only monitoring of everything (status, recorder, viewer)
@@ -184,3 +192,51 @@ def lab_principals(keys: KeySpace, robots: Sequence[str], tools: Sequence[str] =
     out.extend(_tool(keys, role) for role in tools)
     out.extend(_tool(keys, f"human:{hid}") for hid in humans)
     return out
+
+
+@dataclass(frozen=True)
+class FloodLimits:
+    """Per robot input key: the highest rate (Hz, 0 = no cap) and the largest payload (bytes).
+
+    Zenoh's downsampling keeps at most one message per ``1/rate`` seconds and key rule on
+    each client link, in and out of the router. The defaults sit far above the sensors
+    (LDS-02: 5-6 Hz, Vicon: 100 Hz), because lockstep runs through this router (the
+    netns check, the lab tests) step faster than real time: about 9x here, i.e. ~45 Hz
+    scans and ~180 Hz poses per robot. A lab running only in real time can go lower
+    (``--max-scan-hz 20 --max-pose-hz 250``). The sizes are above the largest valid
+    message (4096 beams: 17 kB; a pose: 340 bytes).
+    """
+
+    scan_hz: float = 100.0
+    pose_hz: float = 1000.0
+    scan_bytes: int = 32768
+    pose_bytes: int = 1024
+
+    def __post_init__(self) -> None:
+        for name in ("scan_hz", "pose_hz", "scan_bytes", "pose_bytes"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0 <= value < float("inf")):
+                raise LabConfigError(f"flood limit {name} must be >= 0, got {value!r}")
+
+
+def flood_limits(keys: KeySpace, robots: Sequence[str], limits: FloodLimits
+                 ) -> dict[str, list[dict[str, Any]]]:
+    """The ``downsampling`` and ``low_pass_filter`` sections for the robots' scan and pose.
+
+    One rule per robot and key, not ``NS/robot/*/scan``: a rule's rate is shared by every
+    key it matches on a link, and the sim sends every robot's scan on one link.
+    """
+    rules = []
+    for rid in robots:
+        if limits.scan_hz > 0:
+            rules.append({"key_expr": keys.robot_scan(rid), "freq": float(limits.scan_hz)})
+        if limits.pose_hz > 0:
+            rules.append({"key_expr": keys.robot_pose(rid), "freq": float(limits.pose_hz)})
+    downsampling = ([{"id": "robot-inputs", "flows": ["ingress", "egress"],
+                      "messages": ["put"], "rules": rules}] if rules else [])
+    sizes = [("scan", keys.robot_scan("*"), limits.scan_bytes),
+             ("pose", keys.robot_pose("*"), limits.pose_bytes)]
+    low_pass = [{"id": f"robot-{name}-size", "flows": ["ingress", "egress"],
+                 "messages": ["put"], "key_exprs": [key], "size_limit": int(size)}
+                for name, key, size in sizes if size > 0]
+    return {"downsampling": downsampling, "low_pass_filter": low_pass}

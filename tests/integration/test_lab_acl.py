@@ -7,24 +7,24 @@ scenario runs with every agent behind the ACL, and what a robot must not do is r
 
 from __future__ import annotations
 
-import json
-import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import zenoh
 import zenoh.ext
 
-from deploy.lab_config import LabLayout, write_lab
+from deploy.lab_config import DEFAULT_LIMITS
 from schemas.codec import encode
 from schemas.keys import KeySpace
 from schemas.messages import EStop, Goal
 
-from .conftest import REPO, Children, free_port, read_json
+from .conftest import REPO, Children, read_json
+from .lab_fixture import Collect, Lab, running_lab
+from .lab_fixture import settle as _settle
 
 pytestmark = pytest.mark.integration
 
@@ -49,63 +49,10 @@ goal = [-0.7, 0.08]
 """
 
 
-class Lab:
-    def __init__(self, root: Path, port: int, clients: dict[str, Path]) -> None:
-        self.root = root
-        self.port = port
-        self.clients = clients
-
-    def config(self, user: str) -> zenoh.Config:
-        return zenoh.Config.from_file(str(self.clients[user]))
-
-    def edited(self, user: str, edit: Callable[[dict], None]) -> zenoh.Config:
-        """The client config of ``user`` changed by ``edit`` (a dict of the JSON5 body)."""
-        text = self.clients[user].read_text()
-        body = json.loads("\n".join(line for line in text.splitlines()
-                                    if not line.startswith("//")))
-        edit(body)
-        return zenoh.Config.from_json5(json.dumps(body))
-
-
-def _wait_listening(port: int, proc: subprocess.Popen, timeout_s: float = 15.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"router exited with {proc.returncode}")
-        with socket.socket() as sock:
-            if sock.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.1)
-    raise TimeoutError(f"router not listening on {port}")
-
-
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
-    root = tmp_path_factory.mktemp("lab")
-    port = free_port()
-    layout = LabLayout(listen=f"tls/127.0.0.1:{port}", router_host="127.0.0.1", port=port)
-    clients = write_lab(root / "cfg", KeySpace(NS), ROBOTS, layout)
-    group = Children(root)
-    try:
-        router = group.start("router", "router", "--config", str(root / "cfg/router.json5"))
-        _wait_listening(port, router)
-        yield Lab(root, port, clients)
-    finally:
-        group.stop_all()
-
-
-class Collect:
-    """Samples of a subscriber, by key."""
-
-    def __init__(self) -> None:
-        self.keys: list[str] = []
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        self.keys.append(str(sample.key_expr))
-
-
-def _settle(s: float = 0.8) -> None:
-    time.sleep(s)  # declarations reach the router and come back before we put
+    with running_lab(tmp_path_factory.mktemp("lab"), NS, ROBOTS, DEFAULT_LIMITS) as running:
+        yield running
 
 
 def test_lockstep_scenario_runs_with_every_agent_behind_the_acl(lab: Lab, tmp_path: Path):
