@@ -84,16 +84,45 @@ class ClockSkewWatch:
                               "check time sync (chrony)")
 
 
+class LostInput:
+    """Warns (every 10 s) while the agent holds for want of valid input, and says when it is back.
+
+    The agent hears only its own keys, so a dead sim_world, LiDAR bridge or mocap bridge
+    shows as nothing but missing scans or poses: the warning says how long each is gone.
+    """
+
+    def __init__(self, now: float) -> None:
+        self._last = {"scan": now, "pose": now}
+        self._holding = False
+        self._log = RateLimitedLog(_log, 10.0)
+
+    def seen(self, name: str, now: float) -> None:
+        if name in self._last:
+            self._last[name] = now
+
+    def report(self, state: str, now: float) -> None:
+        if state == "stale":
+            ages = ", ".join(f"no valid {k} for {now - t:.1f} s" for k, t in self._last.items())
+            self._log.warning("input_lost", f"holding at zero velocity: {ages} "
+                              "(sim_world, the LiDAR bridge or mocap gone?)")
+            self._holding = True
+        elif self._holding:
+            self._holding = False
+            _log.warning("input back (state %s)", state)
+
+
 def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
           cmd_pub, plan_pub, status_pub, skew: ClockSkewWatch) -> None:
     next_status = time.monotonic()
     tick = min(0.05, runtime.params.pose_timeout_s / 2)
+    lost = LostInput(next_status)
     while not stop.is_set():
         inbox.wait(tick)
         started = time.monotonic()
         for item in inbox.drain():
             if item.msg is None:
                 continue
+            lost.seen(item.name, started)
             if item.name == "pose":
                 skew.check(item.msg.stamp, time.time())
             _dispatch(runtime, item.name, item.msg, cmd_pub, plan_pub)
@@ -105,7 +134,9 @@ def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
             cmd_pub.put(stale_cmd)
         now = time.monotonic()
         if now >= next_status:
-            status_pub.put(runtime.status(inbox.rejected))
+            status = runtime.status(inbox.rejected)
+            lost.report(status.state, now)
+            status_pub.put(status)
             next_status = now + STATUS_PERIOD_S
 
 
