@@ -1,0 +1,422 @@
+"""Runtime check of the invariant-set contract against ground truth (issue 8; pure, no I/O).
+
+Each planning instance (a PlanInfo) adopts the disc ``L = {q : |q - W| <= R0}`` (NAVIGATOR_MATH
+sections 1-2). The contract has two halves, checked here on the sim's true body positions at
+every physics step:
+
+* **self containment** (``left_set``): from adoption until the robot's next plan is adopted its
+  true centre obeys ``|p(t) - W| <= max(R0, |p(t_a) - W|) + tol``. ``t_a`` is the first step
+  at or after the caller's ``t_adopt`` (the sim learns of a plan when its PlanInfo arrives, in
+  lockstep one mocap frame after the scan). The plan was computed on the pose at the scan
+  stamp, and the robot kept moving on its previous set until the agent adopted the new W, so
+  at ``t_a`` it can be up to ``v_max * delay`` (plus the mocap error) off the plan's pose, on
+  either side of the circle. The controller only promises that R never increases *from where
+  it starts*, hence the ``max``: the check tests the controller's invariance exactly, and how
+  far the start was outside L (``R(t_a) - R0``) is reported separately as
+  ``adopt_offset_max_m`` because that offset is what ``r_margin`` must absorb.
+  ``tol`` covers what is left: the zero-order hold of commands between pose updates, commands
+  still in flight at ``t_a``, and noise in the poses the controller sees (mocap sigma).
+  A holding plan (radius 0) requires ``|p(t) - p(t_a)| <= tol`` instead (``moved_while_holding``).
+* **others stay out** (``body_entered``): over ``[t_adopt, t_adopt + horizon_s]`` every other
+  body ``j`` (disc of radius ``r_j``) keeps ``|p_j - W| - r_j >= R0 + r_body - tol``: the disc
+  the robot's footprint can sweep stays free. ``r_body`` is the robot's true radius from the
+  step data. ``tol`` here covers the mocap error in the pose that placed L in the world.
+  ``static_overlap``: the same inflated disc must not overlap the static map at adoption
+  (walls do not move, so once per plan).
+
+Depths are metres beyond the contract's boundary (the tolerance not subtracted); a violation is
+a depth above ``tol``. One event per (plan, kind, other body), kept with the first step it
+happened and its worst depth over the plan's life. Bodies absent from a step are skipped.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+
+from sim_world.errors import InvalidInputError, WorldConfigError
+from sim_world.geometry import StaticMap, disc_clearance_to_map
+
+__all__ = ["KINDS", "MAX_LISTED_EVENTS", "ContractEvent", "ContractMonitor", "PlanLike"]
+
+ViolationKind = Literal["left_set", "body_entered", "static_overlap", "moved_while_holding"]
+KINDS: tuple[ViolationKind, ...] = (
+    "left_set", "body_entered", "static_overlap", "moved_while_holding")
+#: events listed in :meth:`ContractMonitor.summary` (counts are always complete)
+MAX_LISTED_EVENTS = 100
+_STATUSES = frozenset({"ok", "latched", "holding", "margin_relaxed", "stalled"})
+_MODES = frozenset({"forward", "reverse"})
+
+
+class PlanLike(Protocol):
+    """What the monitor reads from a plan; ``schemas.messages.PlanInfo`` satisfies it."""
+
+    @property
+    def stamp(self) -> float: ...
+    @property
+    def seq(self) -> int: ...
+    @property
+    def waypoint_x(self) -> float: ...
+    @property
+    def waypoint_y(self) -> float: ...
+    @property
+    def radius(self) -> float: ...
+    @property
+    def mode(self) -> str: ...
+    @property
+    def status(self) -> str: ...
+
+
+@dataclass(frozen=True)
+class ContractEvent:
+    """One violation of one plan. Lengths m (depth > 0 is how far past the boundary), times s.
+
+    ``other_id`` is the intruding body for ``body_entered``, None otherwise. ``t_adopt`` is the
+    caller's adoption time, ``plan_stamp`` the scan stamp the plan answered.
+    """
+
+    robot_id: str
+    kind: ViolationKind
+    other_id: str | None
+    depth_m: float
+    t_worst: float
+    first_depth_m: float
+    t_first: float
+    plan_seq: int
+    plan_stamp: float
+    t_adopt: float
+    mode: str
+    status: str
+    waypoint: tuple[float, float]
+    radius_m: float
+
+
+@dataclass(slots=True)
+class _Plan:
+    robot_id: str
+    seq: int
+    stamp: float
+    w: tuple[float, float]
+    radius: float
+    mode: str
+    status: str
+    t_adopt: float
+    number: int = -1  # order of acceptance, identifies the plan in event keys
+    slot: int = -1
+    self_open: bool = False
+    body_open: bool = False
+
+
+class ContractMonitor:
+    """Checks every adopted plan of every robot at every physics step (whole-fleet arrays).
+
+    horizon_s: how long after adoption others must stay out of L (s, > 0; the planner's
+    ``1/scan_rate_hz`` plus its latency allowance). tolerance_m: depth below which nothing is
+    reported (m, >= 0; see the module docstring for what it must cover). static_map: walls
+    and obstacles for ``static_overlap``, None to skip that check.
+    """
+
+    def __init__(self, horizon_s: float, tolerance_m: float,
+                 static_map: StaticMap | None = None) -> None:
+        if not (isinstance(horizon_s, numbers.Real) and math.isfinite(horizon_s)
+                and horizon_s > 0.0):
+            raise WorldConfigError(f"contract horizon_s must be finite and > 0, got {horizon_s!r}")
+        if not (isinstance(tolerance_m, numbers.Real) and math.isfinite(tolerance_m)
+                and tolerance_m >= 0.0):
+            raise WorldConfigError(
+                f"contract tolerance_m must be finite and >= 0, got {tolerance_m!r}")
+        if static_map is not None and not isinstance(static_map, StaticMap):
+            raise WorldConfigError(
+                f"static_map must be a StaticMap or None, got {type(static_map).__name__}")
+        self.horizon_s = float(horizon_s)
+        self.tolerance_m = float(tolerance_m)
+        self.static_map = static_map
+        self._pending: dict[str, deque[_Plan]] = {}  # accepted, not yet adopted, per robot
+        self._current: dict[str, _Plan] = {}  # the plan whose self window is open
+        self._last: dict[str, tuple[float, int]] = {}  # (stamp, seq) of the newest accepted
+        self._radius: dict[str, float] = {}  # last true radius seen per robot
+        self._due_adopt = math.inf  # earliest pending t_adopt
+        self._due_close = math.inf  # earliest end of an open body window
+        self._n_accepted = 0
+        self._n_ignored = 0
+        self._n_unchecked = 0
+        self._adopt_offset = 0.0
+        self._records: dict[tuple[int, str, str | None], ContractEvent] = {}
+        # per-slot arrays (capacity grows by doubling); free slots are inert:
+        # in = -inf (no body can be inside), bound = +inf (no position is outside)
+        self._slots: list[_Plan | None] = []
+        self._free: list[int] = []
+        self._w = np.empty((0, 2))  # W (m)
+        self._in = np.empty(0)  # R0 + r_body, -inf once the body window closed (m)
+        self._c = np.empty((0, 2))  # self-check centre: W, or the anchor of a holding plan (m)
+        self._bound = np.empty(0)  # self-check radius, +inf once superseded (m)
+        self._ids: tuple[str, ...] | None = None
+        self._index: dict[str, int] = {}
+        self._dirty = True  # slot/row layout changed: rebuild the cached row arrays
+        self._own = np.empty(0, dtype=np.int64)  # owner row per slot (0 where absent)
+        self._ebound = np.empty(0)  # bound where the owner is present, +inf elsewhere
+        self._excl = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+
+    # ------------------------------------------------------------------ plans
+
+    def on_plan(self, robot_id: str, plan: PlanLike, t_adopt: float) -> bool:
+        """Accept a plan of ``robot_id``, adopted at sim time ``t_adopt`` (s).
+
+        Checking starts at the first :meth:`on_step` with ``t >= t_adopt`` (raised to the
+        robot's previous ``t_adopt`` if earlier: plans are adopted in order). A plan older than
+        the robot's newest (smaller stamp) or a duplicate (same stamp and seq) is ignored, as
+        the agent never adopts a stale scan's plan: returns False for those, True otherwise.
+        """
+        if not (isinstance(robot_id, str) and robot_id):
+            raise InvalidInputError(f"robot_id must be a non-empty string, got {robot_id!r}")
+        nums = (plan.stamp, plan.waypoint_x, plan.waypoint_y, plan.radius, t_adopt)
+        if not all(isinstance(x, numbers.Real) and math.isfinite(x) for x in nums):
+            raise InvalidInputError(f"plan of {robot_id!r}: stamp, waypoint, radius and "
+                                    f"t_adopt must be finite numbers, got {nums!r}")
+        if plan.radius < 0.0 or plan.status not in _STATUSES or plan.mode not in _MODES:
+            raise InvalidInputError(f"plan of {robot_id!r}: radius {plan.radius!r} < 0 or "
+                                    f"unknown status {plan.status!r} / mode {plan.mode!r}")
+        key = (float(plan.stamp), int(plan.seq))
+        last = self._last.get(robot_id)
+        if last is not None and (key[0] < last[0] or key == last):
+            self._n_ignored += 1
+            return False
+        queue = self._pending.setdefault(robot_id, deque())
+        previous = queue[-1] if queue else self._current.get(robot_id)
+        if previous is not None:  # a robot adopts its plans in order: never before the last
+            t_adopt = max(float(t_adopt), previous.t_adopt)
+        self._last[robot_id] = key
+        queue.append(_Plan(robot_id, key[1], key[0], (float(plan.waypoint_x),
+                           float(plan.waypoint_y)), float(plan.radius), str(plan.mode),
+                           str(plan.status), float(t_adopt), number=self._n_accepted))
+        self._n_accepted += 1
+        self._due_adopt = min(self._due_adopt, float(t_adopt))
+        return True
+
+    def drop_robot(self, robot_id: str) -> None:
+        """Forget a robot (removed from the world, or its agent restarted elsewhere).
+
+        Its pending and adopted plans stop being checked; unknown ids are ignored.
+        """
+        self._n_unchecked += len(self._pending.pop(robot_id, ()))
+        self._last.pop(robot_id, None)
+        self._radius.pop(robot_id, None)
+        plan = self._current.pop(robot_id, None)
+        for p in self._slots:
+            if p is not None and p.robot_id == robot_id:
+                p.self_open = p.body_open = False
+                self._release(p)
+        if plan is not None:
+            plan.self_open = False
+        self._refresh_due()
+
+    # ------------------------------------------------------------------ steps
+
+    def on_step(self, t: float, ids: Sequence[str], positions: np.ndarray,
+                radii: np.ndarray) -> None:
+        """Check one physics step at sim time ``t`` (s).
+
+        ids: (K,) body ids present (robots and humans); positions: (K, 2) true centres (m,
+        world); radii: (K,) m. Cost: O(P K) numpy for P open plans, Python only on violations.
+        """
+        p = np.asarray(positions, dtype=np.float64)
+        r = np.asarray(radii, dtype=np.float64)
+        k = len(ids)
+        if p.shape != (k, 2) or r.shape != (k,):
+            raise InvalidInputError(f"{k} ids need positions (K, 2) and radii (K,), got "
+                                    f"{p.shape} and {r.shape}")
+        key = ids if isinstance(ids, tuple) else tuple(ids)
+        if key != self._ids:
+            self._ids = key
+            self._index = {b: i for i, b in enumerate(self._ids)}
+            self._dirty = True
+        if t >= self._due_adopt or t > self._due_close:
+            self._advance(t, p, r)
+        if self._dirty:
+            self._layout()
+        if not k or not self._slots:
+            return
+        tol = self.tolerance_m
+        dx = p[None, :, 0] - self._w[:, 0, None]  # (N, K)
+        dy = p[None, :, 1] - self._w[:, 1, None]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        depth = np.sqrt(dx, out=dx)  # |p_j - W|, then R0 + r_body - (|p_j - W| - r_j)
+        depth -= r[None, :]
+        np.subtract(self._in[:, None], depth, out=depth)
+        depth[self._excl] = -np.inf  # a robot is never an intruder in its own set
+        own = p[self._own] - self._c  # (N, 2)
+        out = np.sqrt(own[:, 0] * own[:, 0] + own[:, 1] * own[:, 1]) - self._ebound
+        if (depth > tol).any():
+            for s, j in zip(*np.nonzero(depth > tol), strict=True):
+                plan = self._slots[s]
+                if plan is not None:
+                    self._note(plan, "body_entered", key[j], float(depth[s, j]), t)
+        if (out > tol).any():
+            for s in np.flatnonzero(out > tol):
+                plan = self._slots[s]
+                if plan is None:
+                    continue
+                kind = "moved_while_holding" if plan.radius == 0.0 else "left_set"
+                self._note(plan, kind, None, float(out[s]), t)
+
+    # ------------------------------------------------------------------ results
+
+    @property
+    def n_open_plans(self) -> int:
+        """Plans still being checked (bounded by robots x plans per horizon, not run length)."""
+        return sum(p is not None for p in self._slots)
+
+    @property
+    def events(self) -> list[ContractEvent]:
+        """Every violation so far, in the order they started."""
+        return list(self._records.values())
+
+    def summary(self) -> dict:
+        """The ``contract`` part of metrics.json (plain JSON types, finite floats)."""
+        events = self.events
+        by_status: dict[str, int] = {}
+        for e in events:
+            by_status[e.status] = by_status.get(e.status, 0) + 1
+        worst = max(events, key=lambda e: e.depth_m, default=None)
+        return {
+            "contract_violations": len(events),
+            "by_kind": {kind: sum(e.kind == kind for e in events) for kind in KINDS},
+            "by_status": by_status,
+            "worst_m": worst.depth_m if worst is not None else 0.0,
+            "worst": _event_dict(worst) if worst is not None else None,
+            "plans_checked": self._n_accepted - self._n_unchecked,
+            "plans_ignored": self._n_ignored,
+            "plans_unchecked": self._n_unchecked,
+            "adopt_offset_max_m": self._adopt_offset,
+            "horizon_s": self.horizon_s,
+            "tolerance_m": self.tolerance_m,
+            "events": [_event_dict(e) for e in events[:MAX_LISTED_EVENTS]],
+        }
+
+    # ------------------------------------------------------------------ internals
+
+    def _advance(self, t: float, p: np.ndarray, r: np.ndarray) -> None:
+        """Adopt the plans due at t, close the body windows that ended before t."""
+        if t > self._due_close:
+            for plan in self._slots:
+                if plan is not None and plan.body_open and t > plan.t_adopt + self.horizon_s:
+                    plan.body_open = False
+                    self._in[plan.slot] = -np.inf
+                    self._release(plan)
+        if t >= self._due_adopt:
+            for queue in self._pending.values():
+                while queue and queue[0].t_adopt <= t:
+                    self._adopt(queue.popleft(), t, p, r)
+        self._refresh_due()
+
+    def _adopt(self, plan: _Plan, t: float, p: np.ndarray, r: np.ndarray) -> None:
+        old = self._current.pop(plan.robot_id, None)
+        if old is not None:
+            old.self_open = False
+            if old.slot >= 0:
+                self._bound[old.slot] = np.inf
+                self._dirty = True
+                self._release(old)
+        row = self._index.get(plan.robot_id)
+        if row is not None:
+            self._radius[plan.robot_id] = float(r[row])
+        r_body = self._radius.get(plan.robot_id)
+        if r_body is None:  # never seen: no footprint to check with
+            self._n_unchecked += 1
+            return
+        self._current[plan.robot_id] = plan
+        wx, wy = plan.w
+        r_in = plan.radius + r_body
+        if self.static_map is not None:
+            clear = disc_clearance_to_map(np.array([[wx, wy]]), np.array([r_in]),
+                                          self.static_map)[0]
+            if -clear > self.tolerance_m:
+                self._note(plan, "static_overlap", None, float(-clear), t)
+        centre, bound = (wx, wy), np.inf  # owner absent at adoption: no anchor, no self check
+        if row is not None:
+            start = math.hypot(float(p[row, 0]) - wx, float(p[row, 1]) - wy)
+            if plan.radius == 0.0:
+                centre, bound = (float(p[row, 0]), float(p[row, 1])), 0.0
+            else:
+                bound = max(plan.radius, start)
+                self._adopt_offset = max(self._adopt_offset, start - plan.radius)
+        slot = self._free.pop() if self._free else self._grow()
+        plan.slot, plan.self_open, plan.body_open = slot, True, True
+        self._slots[slot] = plan
+        self._w[slot] = plan.w
+        self._in[slot] = r_in
+        self._c[slot] = centre
+        self._bound[slot] = bound
+        self._dirty = True
+
+    def _grow(self) -> int:
+        n = len(self._slots)
+        cap = max(8, 2 * n)
+        self._slots.extend([None] * (cap - n))
+        self._w = np.vstack([self._w, np.zeros((cap - n, 2))])
+        self._c = np.vstack([self._c, np.zeros((cap - n, 2))])
+        self._in = np.concatenate([self._in, np.full(cap - n, -np.inf)])
+        self._bound = np.concatenate([self._bound, np.full(cap - n, np.inf)])
+        self._free.extend(range(cap - 1, n, -1))
+        return n
+
+    def _release(self, plan: _Plan) -> None:
+        """Free a plan's slot once neither of its windows is open."""
+        if plan.slot < 0 or plan.self_open or plan.body_open:
+            return
+        s = plan.slot
+        self._slots[s] = None
+        self._in[s], self._bound[s] = -np.inf, np.inf
+        self._free.append(s)
+        plan.slot = -1
+        self._dirty = True
+
+    def _refresh_due(self) -> None:
+        self._due_adopt = min((q[0].t_adopt for q in self._pending.values() if q),
+                              default=math.inf)
+        self._due_close = min((p.t_adopt + self.horizon_s for p in self._slots
+                               if p is not None and p.body_open), default=math.inf)
+
+    def _layout(self) -> None:
+        """Owner rows of every slot for the current ids (rebuilt only when either changed)."""
+        n = len(self._slots)
+        rows = np.full(n, -1, dtype=np.int64)
+        for s, plan in enumerate(self._slots):
+            if plan is not None:
+                rows[s] = self._index.get(plan.robot_id, -1)
+        present = rows >= 0
+        self._own = np.where(present, rows, 0)
+        self._ebound = np.where(present, self._bound, np.inf)
+        self._excl = (np.flatnonzero(present), rows[present])
+        self._dirty = False
+
+    def _note(self, plan: _Plan, kind: ViolationKind, other: str | None, depth: float,
+              t: float) -> None:
+        key = (plan.number, kind, other)
+        old = self._records.get(key)
+        if old is None:
+            self._records[key] = ContractEvent(
+                plan.robot_id, kind, other, depth, t, depth, t, plan.seq, plan.stamp,
+                plan.t_adopt, plan.mode, plan.status, plan.w, plan.radius)
+        elif depth > old.depth_m:
+            self._records[key] = _replace_worst(old, depth, t)
+
+
+def _replace_worst(e: ContractEvent, depth: float, t: float) -> ContractEvent:
+    return ContractEvent(e.robot_id, e.kind, e.other_id, depth, t, e.first_depth_m, e.t_first,
+                         e.plan_seq, e.plan_stamp, e.t_adopt, e.mode, e.status, e.waypoint,
+                         e.radius_m)
+
+
+def _event_dict(e: ContractEvent) -> dict:
+    d = asdict(e)
+    d["waypoint"] = list(e.waypoint)
+    return d
