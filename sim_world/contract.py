@@ -140,25 +140,29 @@ class ContractMonitor:
         self._pending: dict[str, deque[_Plan]] = {}  # accepted, not yet adopted, per robot
         self._current: dict[str, _Plan] = {}  # the plan whose self window is open
         self._last: dict[str, tuple[float, int]] = {}  # (stamp, seq) of the newest accepted
-        self._radius: dict[str, float] = {}  # last true radius seen per robot
+        self._radius: dict[str, float] = {}  # last true radius seen per body
         self._due_adopt = math.inf  # earliest pending t_adopt
         self._due_close = math.inf  # earliest end of an open body window
         self._n_accepted = 0
         self._n_ignored = 0
         self._n_unchecked = 0
+        self._n_checked = 0
         self._adopt_offset = 0.0
         self._records: dict[tuple[int, str, str | None], ContractEvent] = {}
         # per-slot arrays (capacity grows by doubling); free slots are inert:
         # in = -inf (no body can be inside), bound = +inf (no position is outside)
         self._slots: list[_Plan | None] = []
         self._free: list[int] = []
-        self._w = np.empty((0, 2))  # W (m)
+        # points are complex x + iy (m): one |z - w| per pair instead of five float ops
+        self._w = np.empty(0, dtype=np.complex128)  # W
         self._in = np.empty(0)  # R0 + r_body, -inf once the body window closed (m)
-        self._c = np.empty((0, 2))  # self-check centre: W, or the anchor of a holding plan (m)
+        self._end = np.empty(0)  # t_adopt + horizon_s, +inf once the body window closed (s)
+        self._c = np.empty(0, dtype=np.complex128)  # self-check centre: W, or holding anchor
         self._bound = np.empty(0)  # self-check radius, +inf once superseded (m)
+        self._rows = np.empty(0, dtype=np.int64)  # owner's row in the current ids, -1 absent
         self._ids: tuple[str, ...] | None = None
         self._index: dict[str, int] = {}
-        self._dirty = True  # slot/row layout changed: rebuild the cached row arrays
+        self._dirty = True  # rows or bounds changed: rebuild the arrays below
         self._own = np.empty(0, dtype=np.int64)  # owner row per slot (0 where absent)
         self._ebound = np.empty(0)  # bound where the owner is present, +inf elsewhere
         self._excl = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
@@ -176,12 +180,14 @@ class ContractMonitor:
         if not (isinstance(robot_id, str) and robot_id):
             raise InvalidInputError(f"robot_id must be a non-empty string, got {robot_id!r}")
         nums = (plan.stamp, plan.waypoint_x, plan.waypoint_y, plan.radius, t_adopt)
-        if not all(isinstance(x, numbers.Real) and math.isfinite(x) for x in nums):
+        if not all(_finite(x) for x in nums):
             raise InvalidInputError(f"plan of {robot_id!r}: stamp, waypoint, radius and "
                                     f"t_adopt must be finite numbers, got {nums!r}")
-        if plan.radius < 0.0 or plan.status not in _STATUSES or plan.mode not in _MODES:
-            raise InvalidInputError(f"plan of {robot_id!r}: radius {plan.radius!r} < 0 or "
-                                    f"unknown status {plan.status!r} / mode {plan.mode!r}")
+        if (plan.radius < 0.0 or plan.status not in _STATUSES or plan.mode not in _MODES
+                or not isinstance(plan.seq, numbers.Integral)):
+            raise InvalidInputError(f"plan of {robot_id!r}: radius {plan.radius!r} < 0, seq "
+                                    f"{plan.seq!r} not an integer, or unknown status "
+                                    f"{plan.status!r} / mode {plan.mode!r}")
         key = (float(plan.stamp), int(plan.seq))
         last = self._last.get(robot_id)
         if last is not None and (key[0] < last[0] or key == last):
@@ -207,6 +213,7 @@ class ContractMonitor:
         self._n_unchecked += len(self._pending.pop(robot_id, ()))
         self._last.pop(robot_id, None)
         self._radius.pop(robot_id, None)
+        self._ids = None  # relearn the radii present at the next step
         plan = self._current.pop(robot_id, None)
         for p in self._slots:
             if p is not None and p.robot_id == robot_id:
@@ -223,9 +230,11 @@ class ContractMonitor:
         """Check one physics step at sim time ``t`` (s).
 
         ids: (K,) body ids present (robots and humans); positions: (K, 2) true centres (m,
-        world); radii: (K,) m. Cost: O(P K) numpy for P open plans, Python only on violations.
+        world, finite: the sim's own state); radii: (K,) m. Cost: O(N K) numpy for N plan
+        slots (open plans, rounded up to a power of two), Python only on adoptions, on ids
+        changing and on violations.
         """
-        p = np.asarray(positions, dtype=np.float64)
+        p = np.ascontiguousarray(positions, dtype=np.float64)
         r = np.asarray(radii, dtype=np.float64)
         k = len(ids)
         if p.shape != (k, 2) or r.shape != (k,):
@@ -234,32 +243,30 @@ class ContractMonitor:
         key = ids if isinstance(ids, tuple) else tuple(ids)
         if key != self._ids:
             self._ids = key
-            self._index = {b: i for i, b in enumerate(self._ids)}
+            self._index = {b: i for i, b in enumerate(key)}
+            self._radius.update(zip(key, r.tolist(), strict=True))  # radii are fixed per body
+            for s, plan in enumerate(self._slots):
+                self._rows[s] = -1 if plan is None else self._index.get(plan.robot_id, -1)
             self._dirty = True
+        z = p.view(np.complex128)[:, 0]  # (K,) x + iy, no copy
         if t >= self._due_adopt or t > self._due_close:
-            self._advance(t, p, r)
+            self._advance(t, z, r)
+        if not (k and self._slots):
+            return
         if self._dirty:
             self._layout()
-        if not k or not self._slots:
-            return
         tol = self.tolerance_m
-        dx = p[None, :, 0] - self._w[:, 0, None]  # (N, K)
-        dy = p[None, :, 1] - self._w[:, 1, None]
-        dx *= dx
-        dy *= dy
-        dx += dy
-        depth = np.sqrt(dx, out=dx)  # |p_j - W|, then R0 + r_body - (|p_j - W| - r_j)
-        depth -= r[None, :]
-        np.subtract(self._in[:, None], depth, out=depth)
+        # R0 + r_body - (|p_j - W| - r_j), (N, K)
+        depth = np.abs(z[None, :] - self._w[:, None])
+        np.subtract(self._in[:, None] + r, depth, out=depth)
         depth[self._excl] = -np.inf  # a robot is never an intruder in its own set
-        own = p[self._own] - self._c  # (N, 2)
-        out = np.sqrt(own[:, 0] * own[:, 0] + own[:, 1] * own[:, 1]) - self._ebound
-        if (depth > tol).any():
+        out = np.abs(z[self._own] - self._c) - self._ebound  # (N,)
+        if depth.max() > tol:
             for s, j in zip(*np.nonzero(depth > tol), strict=True):
                 plan = self._slots[s]
                 if plan is not None:
                     self._note(plan, "body_entered", key[j], float(depth[s, j]), t)
-        if (out > tol).any():
+        if out.max() > tol:
             for s in np.flatnonzero(out > tol):
                 plan = self._slots[s]
                 if plan is None:
@@ -292,7 +299,7 @@ class ContractMonitor:
             "by_status": by_status,
             "worst_m": worst.depth_m if worst is not None else 0.0,
             "worst": _event_dict(worst) if worst is not None else None,
-            "plans_checked": self._n_accepted - self._n_unchecked,
+            "plans_checked": self._n_checked,
             "plans_ignored": self._n_ignored,
             "plans_unchecked": self._n_unchecked,
             "adopt_offset_max_m": self._adopt_offset,
@@ -303,36 +310,37 @@ class ContractMonitor:
 
     # ------------------------------------------------------------------ internals
 
-    def _advance(self, t: float, p: np.ndarray, r: np.ndarray) -> None:
+    def _advance(self, t: float, z: np.ndarray, r: np.ndarray) -> None:
         """Adopt the plans due at t, close the body windows that ended before t."""
         if t > self._due_close:
-            for plan in self._slots:
-                if plan is not None and plan.body_open and t > plan.t_adopt + self.horizon_s:
+            for s in np.flatnonzero(t > self._end):
+                plan = self._slots[s]
+                self._in[s], self._end[s] = -np.inf, np.inf
+                if plan is not None:
                     plan.body_open = False
-                    self._in[plan.slot] = -np.inf
                     self._release(plan)
         if t >= self._due_adopt:
             for queue in self._pending.values():
                 while queue and queue[0].t_adopt <= t:
-                    self._adopt(queue.popleft(), t, p, r)
+                    self._adopt(queue.popleft(), t, z, r)
         self._refresh_due()
 
-    def _adopt(self, plan: _Plan, t: float, p: np.ndarray, r: np.ndarray) -> None:
+    def _adopt(self, plan: _Plan, t: float, z: np.ndarray, r: np.ndarray) -> None:
         old = self._current.pop(plan.robot_id, None)
         if old is not None:
             old.self_open = False
             if old.slot >= 0:
                 self._bound[old.slot] = np.inf
-                self._dirty = True
                 self._release(old)
         row = self._index.get(plan.robot_id)
         if row is not None:
             self._radius[plan.robot_id] = float(r[row])
         r_body = self._radius.get(plan.robot_id)
-        if r_body is None:  # never seen: no footprint to check with
+        if r_body is None:  # never seen since the start or a drop: no footprint to check with
             self._n_unchecked += 1
             return
         self._current[plan.robot_id] = plan
+        self._n_checked += 1
         wx, wy = plan.w
         r_in = plan.radius + r_body
         if self.static_map is not None:
@@ -340,58 +348,56 @@ class ContractMonitor:
                                           self.static_map)[0]
             if -clear > self.tolerance_m:
                 self._note(plan, "static_overlap", None, float(-clear), t)
-        centre, bound = (wx, wy), np.inf  # owner absent at adoption: no anchor, no self check
+        w = complex(wx, wy)
+        centre, bound = w, np.inf  # owner absent at adoption: no anchor, no self check
         if row is not None:
-            start = math.hypot(float(p[row, 0]) - wx, float(p[row, 1]) - wy)
+            start = abs(complex(z[row]) - w)
             if plan.radius == 0.0:
-                centre, bound = (float(p[row, 0]), float(p[row, 1])), 0.0
+                centre, bound = complex(z[row]), 0.0
             else:
                 bound = max(plan.radius, start)
                 self._adopt_offset = max(self._adopt_offset, start - plan.radius)
         slot = self._free.pop() if self._free else self._grow()
         plan.slot, plan.self_open, plan.body_open = slot, True, True
         self._slots[slot] = plan
-        self._w[slot] = plan.w
-        self._in[slot] = r_in
-        self._c[slot] = centre
-        self._bound[slot] = bound
+        self._w[slot], self._in[slot], self._end[slot] = w, r_in, plan.t_adopt + self.horizon_s
+        self._c[slot], self._bound[slot] = centre, bound
+        self._rows[slot] = -1 if row is None else row
         self._dirty = True
 
     def _grow(self) -> int:
         n = len(self._slots)
         cap = max(8, 2 * n)
         self._slots.extend([None] * (cap - n))
-        self._w = np.vstack([self._w, np.zeros((cap - n, 2))])
-        self._c = np.vstack([self._c, np.zeros((cap - n, 2))])
-        self._in = np.concatenate([self._in, np.full(cap - n, -np.inf)])
-        self._bound = np.concatenate([self._bound, np.full(cap - n, np.inf)])
+        more = cap - n
+        self._w = np.concatenate([self._w, np.zeros(more, dtype=np.complex128)])
+        self._c = np.concatenate([self._c, np.zeros(more, dtype=np.complex128)])
+        self._in = np.concatenate([self._in, np.full(more, -np.inf)])
+        self._end = np.concatenate([self._end, np.full(more, np.inf)])
+        self._bound = np.concatenate([self._bound, np.full(more, np.inf)])
+        self._rows = np.concatenate([self._rows, np.full(more, -1, dtype=np.int64)])
         self._free.extend(range(cap - 1, n, -1))
         return n
 
     def _release(self, plan: _Plan) -> None:
-        """Free a plan's slot once neither of its windows is open."""
+        """Free a plan's slot once neither of its windows is open (bounds changed: dirty)."""
+        self._dirty = True
         if plan.slot < 0 or plan.self_open or plan.body_open:
             return
         s = plan.slot
         self._slots[s] = None
-        self._in[s], self._bound[s] = -np.inf, np.inf
+        self._in[s], self._end[s], self._bound[s], self._rows[s] = -np.inf, np.inf, np.inf, -1
         self._free.append(s)
         plan.slot = -1
-        self._dirty = True
 
     def _refresh_due(self) -> None:
         self._due_adopt = min((q[0].t_adopt for q in self._pending.values() if q),
                               default=math.inf)
-        self._due_close = min((p.t_adopt + self.horizon_s for p in self._slots
-                               if p is not None and p.body_open), default=math.inf)
+        self._due_close = float(self._end.min()) if self._end.size else math.inf
 
     def _layout(self) -> None:
-        """Owner rows of every slot for the current ids (rebuilt only when either changed)."""
-        n = len(self._slots)
-        rows = np.full(n, -1, dtype=np.int64)
-        for s, plan in enumerate(self._slots):
-            if plan is not None:
-                rows[s] = self._index.get(plan.robot_id, -1)
+        """Index arrays of the owners present (rebuilt only when rows or bounds changed)."""
+        rows = self._rows
         present = rows >= 0
         self._own = np.where(present, rows, 0)
         self._ebound = np.where(present, self._bound, np.inf)
@@ -408,6 +414,11 @@ class ContractMonitor:
                 plan.t_adopt, plan.mode, plan.status, plan.w, plan.radius)
         elif depth > old.depth_m:
             self._records[key] = _replace_worst(old, depth, t)
+
+
+def _finite(x: object) -> bool:
+    """A finite real number (a plain float first: the ABC check is slow on the plan path)."""
+    return (type(x) is float or isinstance(x, numbers.Real)) and math.isfinite(x)  # type: ignore[arg-type]
 
 
 def _replace_worst(e: ContractEvent, depth: float, t: float) -> ContractEvent:

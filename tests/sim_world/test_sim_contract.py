@@ -72,6 +72,7 @@ def test_bad_plans_and_steps_are_rejected() -> None:
         ("r1", Plan(0.0, 1, 0.0, 0.0, 1.0, status="fine"), 0.0),
         ("r1", Plan(0.0, 1, 0.0, 0.0, 1.0, mode="sideways"), 0.0),
         ("r1", Plan(0.0, 1, 0.0, 0.0, 1.0), math.inf),
+        ("r1", Plan(0.0, 1.5, 0.0, 0.0, 1.0), 0.0),  # type: ignore[arg-type]
     ]:
         with pytest.raises(InvalidInputError):
             m.on_plan(rid, plan, ta)
@@ -147,6 +148,17 @@ def test_the_set_is_checked_from_adoption_until_the_next_adoption() -> None:
     assert m.events == []
 
 
+def test_a_plan_is_never_adopted_before_the_one_it_follows() -> None:
+    m = ContractMonitor(0.1, 0.01)
+    m.on_plan("r1", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.1)
+    m.on_plan("r1", Plan(0.05, 2, 5.0, 0.0, 4.0), 0.05)  # claimed earlier: adopted at 0.1
+    _step(m, 0.05, {"r1": (1.0, 0.0, 0.1)})
+    assert m.n_open_plans == 0
+    _step(m, 0.1, {"r1": (1.0, 0.0, 0.1)})
+    _step(m, 0.11, {"r1": (3.0, 0.0, 0.1)})  # outside plan 1, inside plan 2: plan 2 holds
+    assert m.events == [] and m.n_open_plans == 2
+
+
 def test_the_bound_starts_where_the_robot_really_was_at_adoption() -> None:
     """Planned at (1, 0) with R0 = 1; the robot drifted to (1.05, 0) before adoption."""
     m = ContractMonitor(0.1, 0.01)
@@ -165,7 +177,7 @@ def _closed_loop(seed: int, flip: bool, forward_only: bool) -> tuple[ContractMon
     rng = np.random.default_rng(seed)
     ctrl = make_controller(0.22, 1.4, forward_only=forward_only, v_max=0.22, w_max=2.84)
     dt, period, delay = 1e-3, 100, 20  # steps
-    m = ContractMonitor(0.1, 1e-4)
+    m = ContractMonitor(0.1, 1e-5)
     pose = np.array([[*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]])
     w, reverse, pending, plans = pose[0, :2].copy(), False, None, 0
     for k in range(2000):
@@ -273,19 +285,22 @@ def test_a_set_overlapping_a_wall_is_reported_once() -> None:
 
 def test_robots_removed_and_unknown_robots_do_not_crash_it() -> None:
     m = ContractMonitor(0.2, 0.01)
-    m.on_plan("ghost", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.0)  # never in the world
-    m.on_plan("r1", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.0)
-    _step(m, 0.0, {"h1": (5.0, 5.0, 0.2)})  # r1 absent at adoption: no anchor, no self check
-    _step(m, 0.01, {"r1": (9.0, 0.0, 0.1)})
-    _step(m, 0.02, {})
+    m.on_plan("ghost", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.0)  # never in the world: unchecked
+    _step(m, 0.0, {"r1": (1.0, 0.0, 0.1)})  # r1 seen: its radius is known
+    m.on_plan("r1", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.01)
+    _step(m, 0.01, {"h1": (5.0, 5.0, 0.2)})  # r1 absent at adoption: no anchor, no self check
+    _step(m, 0.02, {"r1": (9.0, 0.0, 0.1), "h1": (0.5, 0.0, 0.2)})  # others still checked
+    _step(m, 0.03, {})
     m.drop_robot("r1")
     m.drop_robot("nobody")
-    m.on_plan("r1", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.03)  # restarted agent, seq from 1 again
-    _step(m, 0.03, {"r1": (1.0, 0.0, 0.1)})
-    _step(m, 0.04, {"r1": (1.5, 0.0, 0.1)})
-    assert [(e.robot_id, e.kind) for e in m.events] == [("r1", "left_set")]
+    _step(m, 0.04, {"h1": (0.5, 0.0, 0.2)})  # r1's set is forgotten: h1 is inside nothing
+    m.on_plan("r1", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.05)  # restarted agent, seq from 1 again
+    _step(m, 0.05, {"r1": (1.0, 0.0, 0.1)})
+    _step(m, 0.06, {"r1": (1.5, 0.0, 0.1)})
+    assert [(e.robot_id, e.kind, e.other_id, e.t_first) for e in m.events] == [
+        ("r1", "body_entered", "h1", 0.02), ("r1", "left_set", None, 0.06)]
     s = m.summary()
-    assert s["plans_unchecked"] == 2 and s["plans_checked"] == 1  # ghost, r1 before it was seen
+    assert s["plans_unchecked"] == 1 and s["plans_checked"] == 2 and m.n_open_plans == 1
 
 
 def test_a_long_run_keeps_one_event_per_plan_kind_and_body() -> None:
@@ -361,10 +376,11 @@ class _Ref:
 
     def step(self, t: float, ids: list[str], pos: np.ndarray, radii: np.ndarray) -> None:
         where = {b: i for i, b in enumerate(ids)}
+        self.radius.update(zip(ids, map(float, radii), strict=True))  # last seen per body
         for pl in self.open:
             if t > pl["ta"] + self.h:
                 pl["body"] = False
-        for rid, queue in self.pending.items():
+        for queue in self.pending.values():
             while queue and queue[0]["ta"] <= t:
                 self.adopt(queue.pop(0), t, where, pos, radii)
         self.open = [pl for pl in self.open if pl["body"] or pl["self"]]
@@ -384,8 +400,6 @@ class _Ref:
         rid, plan = pl["rid"], pl["plan"]
         if rid in self.current:
             self.current.pop(rid)["self"] = False
-        if rid in where:
-            self.radius[rid] = float(radii[where[rid]])
         if rid not in self.radius:
             return
         w = (plan.waypoint_x, plan.waypoint_y)
