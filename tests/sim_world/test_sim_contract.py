@@ -157,6 +157,10 @@ def test_a_plan_is_never_adopted_before_the_one_it_follows() -> None:
     _step(m, 0.1, {"r1": (1.0, 0.0, 0.1)})
     _step(m, 0.11, {"r1": (3.0, 0.0, 0.1)})  # outside plan 1, inside plan 2: plan 2 holds
     assert m.events == [] and m.n_open_plans == 2
+    _step(m, 0.18, {"r1": (3.0, 0.0, 0.1), "h1": (9.0, 0.0, 0.2)})  # in [0.1, 0.2], not 0.15
+    (e,) = m.events
+    assert (e.plan_seq, e.other_id, e.t_adopt) == (2, "h1", 0.1)
+    assert e.depth_m == pytest.approx(4.1 - 3.8)
 
 
 def test_the_bound_starts_where_the_robot_really_was_at_adoption() -> None:
