@@ -31,11 +31,11 @@ happened and its worst depth over the plan's life. Bodies absent from a step are
 
 from __future__ import annotations
 
+import heapq
 import math
 import numbers
-from collections import deque
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Literal, Protocol
 
 import numpy as np
@@ -124,20 +124,21 @@ class ContractMonitor:
 
     def __init__(self, horizon_s: float, tolerance_m: float,
                  static_map: StaticMap | None = None) -> None:
-        if not (isinstance(horizon_s, numbers.Real) and math.isfinite(horizon_s)
-                and horizon_s > 0.0):
+        if not (_finite(horizon_s) and horizon_s > 0.0):
             raise WorldConfigError(f"contract horizon_s must be finite and > 0, got {horizon_s!r}")
-        if not (isinstance(tolerance_m, numbers.Real) and math.isfinite(tolerance_m)
-                and tolerance_m >= 0.0):
-            raise WorldConfigError(
-                f"contract tolerance_m must be finite and >= 0, got {tolerance_m!r}")
+        if not (_finite(tolerance_m) and tolerance_m >= 0.0):
+            raise WorldConfigError(f"contract tolerance_m must be finite and >= 0, got "
+                                   f"{tolerance_m!r}")
         if static_map is not None and not isinstance(static_map, StaticMap):
             raise WorldConfigError(
                 f"static_map must be a StaticMap or None, got {type(static_map).__name__}")
         self.horizon_s = float(horizon_s)
         self.tolerance_m = float(tolerance_m)
         self.static_map = static_map
-        self._pending: dict[str, deque[_Plan]] = {}  # accepted, not yet adopted, per robot
+        # accepted, not yet adopted, all robots: (t_adopt, number, plan); t_adopt never
+        # decreases per robot and number always grows, so each robot's plans pop in order
+        self._pending: list[tuple[float, int, _Plan]] = []
+        self._newest: dict[str, _Plan] = {}  # newest accepted plan per robot
         self._current: dict[str, _Plan] = {}  # the plan whose self window is open
         self._last: dict[str, tuple[float, int]] = {}  # (stamp, seq) of the newest accepted
         self._radius: dict[str, float] = {}  # last true radius seen per body
@@ -159,13 +160,14 @@ class ContractMonitor:
         self._end = np.empty(0)  # t_adopt + horizon_s, +inf once the body window closed (s)
         self._c = np.empty(0, dtype=np.complex128)  # self-check centre: W, or holding anchor
         self._bound = np.empty(0)  # self-check radius, +inf once superseded (m)
-        self._rows = np.empty(0, dtype=np.int64)  # owner's row in the current ids, -1 absent
+        self._w_col, self._in_col = self._w[:, None], self._in[:, None]
         self._ids: tuple[str, ...] | None = None
         self._index: dict[str, int] = {}
-        self._dirty = True  # rows or bounds changed: rebuild the arrays below
-        self._own = np.empty(0, dtype=np.int64)  # owner row per slot (0 where absent)
+        # kept per slot as owners come and go, so a step needs no rebuilding:
+        self._own = np.empty(0, dtype=np.int64)  # owner's row in the current ids (0: absent)
+        self._excl = np.empty(0)  # +inf where the owner is present (subtracted), else 0
         self._ebound = np.empty(0)  # bound where the owner is present, +inf elsewhere
-        self._excl = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+        self._slot_index = np.empty(0, dtype=np.int64)  # arange(N)
 
     # ------------------------------------------------------------------ plans
 
@@ -193,16 +195,18 @@ class ContractMonitor:
         if last is not None and (key[0] < last[0] or key == last):
             self._n_ignored += 1
             return False
-        queue = self._pending.setdefault(robot_id, deque())
-        previous = queue[-1] if queue else self._current.get(robot_id)
+        previous = self._newest.get(robot_id)
+        t_adopt = float(t_adopt)
         if previous is not None:  # a robot adopts its plans in order: never before the last
-            t_adopt = max(float(t_adopt), previous.t_adopt)
+            t_adopt = max(t_adopt, previous.t_adopt)
         self._last[robot_id] = key
-        queue.append(_Plan(robot_id, key[1], key[0], (float(plan.waypoint_x),
-                           float(plan.waypoint_y)), float(plan.radius), str(plan.mode),
-                           str(plan.status), float(t_adopt), number=self._n_accepted))
+        new = _Plan(robot_id, key[1], key[0], (float(plan.waypoint_x), float(plan.waypoint_y)),
+                    float(plan.radius), str(plan.mode), str(plan.status), t_adopt,
+                    number=self._n_accepted)
+        self._newest[robot_id] = new
+        heapq.heappush(self._pending, (t_adopt, new.number, new))
         self._n_accepted += 1
-        self._due_adopt = min(self._due_adopt, float(t_adopt))
+        self._due_adopt = self._pending[0][0]
         return True
 
     def drop_robot(self, robot_id: str) -> None:
@@ -210,7 +214,11 @@ class ContractMonitor:
 
         Its pending and adopted plans stop being checked; unknown ids are ignored.
         """
-        self._n_unchecked += len(self._pending.pop(robot_id, ()))
+        kept = [e for e in self._pending if e[2].robot_id != robot_id]
+        self._n_unchecked += len(self._pending) - len(kept)
+        heapq.heapify(kept)
+        self._pending = kept
+        self._newest.pop(robot_id, None)
         self._last.pop(robot_id, None)
         self._radius.pop(robot_id, None)
         self._ids = None  # relearn the radii present at the next step
@@ -246,20 +254,18 @@ class ContractMonitor:
             self._index = {b: i for i, b in enumerate(key)}
             self._radius.update(zip(key, r.tolist(), strict=True))  # radii are fixed per body
             for s, plan in enumerate(self._slots):
-                self._rows[s] = -1 if plan is None else self._index.get(plan.robot_id, -1)
-            self._dirty = True
+                if plan is not None:
+                    self._place(s, self._index.get(plan.robot_id), float(self._bound[s]))
         z = p.view(np.complex128)[:, 0]  # (K,) x + iy, no copy
         if t >= self._due_adopt or t > self._due_close:
             self._advance(t, z, r)
         if not (k and self._slots):
             return
-        if self._dirty:
-            self._layout()
         tol = self.tolerance_m
         # R0 + r_body - (|p_j - W| - r_j), (N, K)
-        depth = np.abs(z[None, :] - self._w[:, None])
-        np.subtract(self._in[:, None] + r, depth, out=depth)
-        depth[self._excl] = -np.inf  # a robot is never an intruder in its own set
+        depth = np.abs(z - self._w_col)
+        np.subtract(self._in_col + r, depth, out=depth)
+        depth[self._slot_index, self._own] -= self._excl  # never an intruder in its own set
         out = np.abs(z[self._own] - self._c) - self._ebound  # (N,)
         if depth.max() > tol:
             for s, j in zip(*np.nonzero(depth > tol), strict=True):
@@ -319,10 +325,9 @@ class ContractMonitor:
                 if plan is not None:
                     plan.body_open = False
                     self._release(plan)
-        if t >= self._due_adopt:
-            for queue in self._pending.values():
-                while queue and queue[0].t_adopt <= t:
-                    self._adopt(queue.popleft(), t, z, r)
+        pending = self._pending
+        while pending and pending[0][0] <= t:
+            self._adopt(heapq.heappop(pending)[2], t, z, r)
         self._refresh_due()
 
     def _adopt(self, plan: _Plan, t: float, z: np.ndarray, r: np.ndarray) -> None:
@@ -330,7 +335,7 @@ class ContractMonitor:
         if old is not None:
             old.self_open = False
             if old.slot >= 0:
-                self._bound[old.slot] = np.inf
+                self._bound[old.slot] = self._ebound[old.slot] = np.inf  # owner stays excluded
                 self._release(old)
         row = self._index.get(plan.robot_id)
         if row is not None:
@@ -361,9 +366,8 @@ class ContractMonitor:
         plan.slot, plan.self_open, plan.body_open = slot, True, True
         self._slots[slot] = plan
         self._w[slot], self._in[slot], self._end[slot] = w, r_in, plan.t_adopt + self.horizon_s
-        self._c[slot], self._bound[slot] = centre, bound
-        self._rows[slot] = -1 if row is None else row
-        self._dirty = True
+        self._c[slot] = centre
+        self._place(slot, row, bound)
 
     def _grow(self) -> int:
         n = len(self._slots)
@@ -375,34 +379,36 @@ class ContractMonitor:
         self._in = np.concatenate([self._in, np.full(more, -np.inf)])
         self._end = np.concatenate([self._end, np.full(more, np.inf)])
         self._bound = np.concatenate([self._bound, np.full(more, np.inf)])
-        self._rows = np.concatenate([self._rows, np.full(more, -1, dtype=np.int64)])
+        self._own = np.concatenate([self._own, np.zeros(more, dtype=np.int64)])
+        self._excl = np.concatenate([self._excl, np.zeros(more)])
+        self._ebound = np.concatenate([self._ebound, np.full(more, np.inf)])
+        self._slot_index = np.arange(cap)
+        self._w_col, self._in_col = self._w[:, None], self._in[:, None]  # (N, 1) views
         self._free.extend(range(cap - 1, n, -1))
         return n
 
     def _release(self, plan: _Plan) -> None:
-        """Free a plan's slot once neither of its windows is open (bounds changed: dirty)."""
-        self._dirty = True
+        """Free a plan's slot once neither of its windows is open."""
         if plan.slot < 0 or plan.self_open or plan.body_open:
             return
         s = plan.slot
         self._slots[s] = None
-        self._in[s], self._end[s], self._bound[s], self._rows[s] = -np.inf, np.inf, np.inf, -1
+        self._in[s], self._end[s] = -np.inf, np.inf
+        self._place(s, None, np.inf)
         self._free.append(s)
         plan.slot = -1
 
     def _refresh_due(self) -> None:
-        self._due_adopt = min((q[0].t_adopt for q in self._pending.values() if q),
-                              default=math.inf)
+        self._due_adopt = self._pending[0][0] if self._pending else math.inf
         self._due_close = float(self._end.min()) if self._end.size else math.inf
 
-    def _layout(self) -> None:
-        """Index arrays of the owners present (rebuilt only when rows or bounds changed)."""
-        rows = self._rows
-        present = rows >= 0
-        self._own = np.where(present, rows, 0)
-        self._ebound = np.where(present, self._bound, np.inf)
-        self._excl = (np.flatnonzero(present), rows[present])
-        self._dirty = False
+    def _place(self, s: int, row: int | None, bound: float) -> None:
+        """Slot s's owner row (None: absent from the current ids) and self-check bound."""
+        self._bound[s] = bound
+        if row is None:
+            self._own[s], self._excl[s], self._ebound[s] = 0, 0.0, np.inf
+        else:
+            self._own[s], self._excl[s], self._ebound[s] = row, np.inf, bound
 
     def _note(self, plan: _Plan, kind: ViolationKind, other: str | None, depth: float,
               t: float) -> None:
@@ -413,18 +419,12 @@ class ContractMonitor:
                 plan.robot_id, kind, other, depth, t, depth, t, plan.seq, plan.stamp,
                 plan.t_adopt, plan.mode, plan.status, plan.w, plan.radius)
         elif depth > old.depth_m:
-            self._records[key] = _replace_worst(old, depth, t)
+            self._records[key] = replace(old, depth_m=depth, t_worst=t)
 
 
 def _finite(x: object) -> bool:
     """A finite real number (a plain float first: the ABC check is slow on the plan path)."""
     return (type(x) is float or isinstance(x, numbers.Real)) and math.isfinite(x)  # type: ignore[arg-type]
-
-
-def _replace_worst(e: ContractEvent, depth: float, t: float) -> ContractEvent:
-    return ContractEvent(e.robot_id, e.kind, e.other_id, depth, t, e.first_depth_m, e.t_first,
-                         e.plan_seq, e.plan_stamp, e.t_adopt, e.mode, e.status, e.waypoint,
-                         e.radius_m)
 
 
 def _event_dict(e: ContractEvent) -> dict:

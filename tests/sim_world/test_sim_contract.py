@@ -475,20 +475,46 @@ def test_the_vectorised_monitor_equals_the_plain_loop(seed: int) -> None:
 # ------------------------------------------------------------------ cost
 
 
-def test_a_step_costs_well_under_a_millisecond_for_64_bodies() -> None:
-    """64 robots 1 m apart, two open plans each; generous bound (quiet numbers: report)."""
-    ids = [f"r{i}" for i in range(64)]
-    pos = np.stack(np.meshgrid(np.arange(8.0), np.arange(8.0)), axis=-1).reshape(64, 2)
-    radii = np.full(64, 0.1)
+def step_costs(k: int, n_rob: int, steps: int = 2000) -> tuple[float, float, float]:
+    """Cost of on_step (us): median, 90th percentile, and mean per on_plan call.
+
+    K bodies 1 m apart on a grid, the first ``n_rob`` of them robots, each planning every
+    10 steps (10 Hz scans at 100 Hz physics) at its own phase, horizon 0.15 s: two open plans
+    per robot, about n_rob / 10 adoptions per step, no violations.
+    """
+    ids = [f"r{i}" for i in range(n_rob)] + [f"h{i}" for i in range(k - n_rob)]
+    side = math.ceil(math.sqrt(k))
+    grid = np.stack(np.meshgrid(np.arange(side * 1.0), np.arange(side * 1.0)), axis=-1)
+    pos, radii = grid.reshape(-1, 2)[:k], np.full(k, 0.1)
     m = ContractMonitor(0.15, 0.01)
-    costs = []
-    for k in range(400):
-        t = k * 0.01
-        if k % 10 == 0:
-            for i, rid in enumerate(ids):
-                m.on_plan(rid, Plan(t, k, float(pos[i, 0]) + 0.1, float(pos[i, 1]), 0.1), t)
+    step_s, plan_s = [], []
+    for n in range(steps):
+        t = n * 0.01
+        t0 = time.perf_counter()
+        due = [i for i in range(n_rob) if (n - i) % 10 == 0]
+        for i in due:
+            m.on_plan(ids[i], Plan(t, n, float(pos[i, 0]) + 0.1, float(pos[i, 1]), 0.1), t)
+        if due:
+            plan_s.append((time.perf_counter() - t0) / len(due))
         t0 = time.perf_counter()
         m.on_step(t, ids, pos, radii)
-        costs.append(time.perf_counter() - t0)
-    assert m.events == []
-    assert float(np.median(costs)) < 1e-3
+        step_s.append(time.perf_counter() - t0)
+    if m.events:
+        raise AssertionError(f"unexpected violations: {m.events[:3]}")
+    us = np.array(step_s[100:]) * 1e6
+    return float(np.median(us)), float(np.percentile(us, 90)), float(np.mean(plan_s)) * 1e6
+
+
+def print_step_costs() -> None:
+    """The table of the report: ``python -c "import sys; sys.path[:0] = ['.',
+    'tests/sim_world']; import test_sim_contract as t; t.print_step_costs()"``."""
+    print(f"{'K':>3} {'robots':>6} {'on_step median us':>17} {'p90 us':>7} {'on_plan us':>10}")
+    for k, n_rob in [(8, 8), (32, 8), (32, 32), (64, 8), (64, 64)]:
+        med, p90, plan = step_costs(k, n_rob)
+        print(f"{k:>3} {n_rob:>6} {med:17.1f} {p90:7.1f} {plan:10.1f}")
+
+
+def test_a_step_costs_well_under_a_millisecond_for_64_bodies() -> None:
+    """Generous bound for a shared machine (the quiet numbers are in the report)."""
+    median_us, _, _ = step_costs(64, 64, steps=400)
+    assert median_us < 1000.0
