@@ -182,7 +182,7 @@ class ContractMonitor:
         if not (isinstance(robot_id, str) and robot_id):
             raise InvalidInputError(f"robot_id must be a non-empty string, got {robot_id!r}")
         nums = (plan.stamp, plan.waypoint_x, plan.waypoint_y, plan.radius, t_adopt)
-        if not all(_finite(x) for x in nums):
+        if not _all_finite(nums):
             raise InvalidInputError(f"plan of {robot_id!r}: stamp, waypoint, radius and "
                                     f"t_adopt must be finite numbers, got {nums!r}")
         if (plan.radius < 0.0 or plan.status not in _STATUSES or plan.mode not in _MODES
@@ -420,6 +420,14 @@ class ContractMonitor:
                 plan.t_adopt, plan.mode, plan.status, plan.w, plan.radius)
         elif depth > old.depth_m:
             self._records[key] = replace(old, depth_m=depth, t_worst=t)
+
+
+def _all_finite(xs: tuple[object, ...]) -> bool:
+    """Every entry a finite real number (one C loop: this runs for every plan)."""
+    try:
+        return all(map(math.isfinite, xs))  # type: ignore[arg-type]
+    except TypeError:  # a str, None, ...
+        return False
 
 
 def _finite(x: object) -> bool:

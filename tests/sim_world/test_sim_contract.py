@@ -68,6 +68,7 @@ def test_bad_plans_and_steps_are_rejected() -> None:
     for rid, plan, ta in [
         ("", Plan(0.0, 1, 0.0, 0.0, 1.0), 0.0),
         ("r1", Plan(0.0, 1, math.nan, 0.0, 1.0), 0.0),
+        ("r1", Plan(0.0, 1, "0", 0.0, 1.0), 0.0),  # type: ignore[arg-type]
         ("r1", Plan(0.0, 1, 0.0, 0.0, -1.0), 0.0),
         ("r1", Plan(0.0, 1, 0.0, 0.0, 1.0, status="fine"), 0.0),
         ("r1", Plan(0.0, 1, 0.0, 0.0, 1.0, mode="sideways"), 0.0),
