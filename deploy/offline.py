@@ -44,9 +44,9 @@ class OfflineResult:
 
 
 def _deliver_frame(item: FrameDelivery, runtimes: Mapping[str, AgentRuntime], world: World,
-                   frames: FrameFilter) -> list[PlanInfo]:
+                   frames: FrameFilter) -> list[tuple[str, PlanInfo]]:
     """Hand one mocap frame to the agents as the bridge would; the plans it completed."""
-    plans: list[PlanInfo] = []
+    plans: list[tuple[str, PlanInfo]] = []
     frame = MocapFrame(stamp=item.stamp, frame_number=item.frame_number, bodies=[])
     if not frames.accept(frame):  # the mocap bridge's rule
         return plans
@@ -58,7 +58,7 @@ def _deliver_frame(item: FrameDelivery, runtimes: Mapping[str, AgentRuntime], wo
                                            yaw=float(yaw)))
         world.set_command(name, cmd.v, cmd.omega)
         if plan is not None:
-            plans.append(plan)
+            plans.append((name, plan))
     return plans
 
 
@@ -116,7 +116,7 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
                 injector.scan(rid, t, row)
         if injector is not None:
             released.extend(injector.due(t))
-        plans: list[PlanInfo] = []
+        plans: list[tuple[str, PlanInfo]] = []
         for item in released:
             if isinstance(item, ScanDelivery):
                 ledger.hold(item)  # as sim_world: out once the pose at its stamp is
@@ -126,11 +126,12 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
         for item in ledger.ready():
             plan = runtimes[item.robot_id].on_scan(
                 LaserScan(stamp=item.stamp, ranges=item.ranges, **scan_fields))
-            plans += [plan] if plan is not None else []
-        for plan in plans:
-                statuses[plan.status] = statuses.get(plan.status, 0) + 1
-                if plan.compute_ms > 0:
-                    result.compute_ms.append(plan.compute_ms)
+            plans += [(item.robot_id, plan)] if plan is not None else []
+        for rid, plan in plans:
+            world.on_plan(rid, plan)  # adopted now, as sim_world learns of it
+            statuses[plan.status] = statuses.get(plan.status, 0) + 1
+            if plan.compute_ms > 0:
+                result.compute_ms.append(plan.compute_ms)
         if keep_trajectory and world.step_index % state_every == 0:
             snap = world.snapshot()
             result.trajectory.extend(
@@ -148,7 +149,7 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
         for reason, n in runtime.rejected.items():
             result.rejected[reason] = result.rejected.get(reason, 0) + n
     rejected = sum(result.rejected.values())
-    result.metrics = world.metrics.to_dict(planner=planner, messages={"rejected": rejected})
+    result.metrics = world.report(planner=planner, messages={"rejected": rejected})
     result.statuses = statuses
     result.faults = dict(injector.counts) if injector is not None else {}
     result.wall_s = time.perf_counter() - started

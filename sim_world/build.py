@@ -8,6 +8,7 @@ import numpy as np
 
 from schemas.scenario import CircleObstacle, HumanConfig, Scenario
 
+from .contract import ContractMonitor
 from .errors import WorldConfigError
 from .geometry import make_static_map
 from .humans import WaypointWalker
@@ -69,8 +70,13 @@ def world_from_scenario(scenario: Scenario, rng: np.random.Generator) -> World:
         ))
     bodies.extend(human_spec(h, scenario.sim.human_v_max) for h in scenario.humans
                   if h.mode != "teleop")
+    # The planner keeps moving points out of L for one scan period plus its latency
+    # allowance (agent/params.py latency_s, 0.05 s unless the scenario's [agent] sets it).
+    latency_s = float(scenario.agent.get("latency_s", 0.05))
+    horizon_s = float(scenario.agent.get("horizon_s") or 1.0 / scenario.sensor.rate_hz)
+    contract = ContractMonitor(horizon_s + latency_s, scenario.sim.contract_tolerance_m, smap)
     return World(
         smap, bodies, lidar_spec(scenario), physics_hz=scenario.sim.physics_hz,
         scan_rate_hz=scenario.sensor.rate_hz, command_timeout_s=scenario.sim.command_timeout_s,
-        rng=rng, scenario_name=scenario.name, seed=scenario.seed,
+        rng=rng, scenario_name=scenario.name, seed=scenario.seed, contract=contract,
     )

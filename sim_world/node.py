@@ -186,6 +186,7 @@ class SimNode:
         rid = self.keys.robot_id_of(key)
         if rid is not None and rid in self.scan_pubs:
             self.ledger.plan_answered(rid, msg.stamp)
+            self.world.on_plan(rid, msg)
 
     def _await_commands(self, pending: set[str], stamp: float, stop: threading.Event) -> None:
         """Lockstep: wait until the live robots in ``pending`` answered the pose of ``stamp``."""
@@ -382,8 +383,7 @@ class SimNode:
         self._publish_state()
         self.event_pub.put(SimEvent(stamp=self.world.t, kind="finished" if reason == "finished"
                                     else "timeout", a="world", detail=reason))
-        metrics = self.world.metrics.to_dict(
-            planner={}, messages={"rejected": self.rejected_commands})
+        metrics = self.world.report(planner={}, messages={"rejected": self.rejected_commands})
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "world_metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -16,6 +16,8 @@ from typing import Literal
 
 import numpy as np
 
+from sim_world.contract import ContractMonitor
+from sim_world.contract import PlanLike as ContractPlan
 from sim_world.errors import DuplicateBodyError, SimError, UnknownBodyError, WorldConfigError
 from sim_world.geometry import StaticMap, disc_clearance_to_map
 from sim_world.humans import WaypointWalker, waypoint_velocity
@@ -106,6 +108,7 @@ class World:
         rng: np.random.Generator,
         scenario_name: str = "",
         seed: int = 0,
+        contract: ContractMonitor | None = None,
     ) -> None:
         if not (math.isfinite(physics_hz) and physics_hz > 0.0):
             raise WorldConfigError(f"physics_hz must be > 0, got {physics_hz}")
@@ -136,6 +139,8 @@ class World:
         self._social_step = make_social_force()
         self._social_idx = np.empty(0, dtype=np.int64)  # rows of the social walkers
         self.metrics = MetricsAccumulator([], np.empty((0, 2)), np.empty(0), scenario_name, seed)
+        #: the invariant-set contract checked on ground truth; plans come from the node
+        self.contract = contract
         for spec in bodies:
             self.add_body(spec)
         self._account()
@@ -192,6 +197,8 @@ class World:
         self._walker_index.pop(body_id, None)
         self._scan_phase.pop(body_id, None)
         self._index_social()
+        if self.contract is not None:
+            self.contract.drop_robot(body_id)
 
     def _index_social(self) -> None:
         self._social_idx = np.array([i for i, s in enumerate(self._specs) if s.social],
@@ -326,15 +333,32 @@ class World:
         vel[idx] = v
 
     def _account(self) -> list[CollisionEvent]:
+        ids = self.ids
+        radii = np.array([s.radius for s in self._specs])
+        if self.contract is not None:
+            self.contract.on_step(self.t, ids, self._poses[:, :2], radii)
         return self.metrics.update(
-            self.t,
-            self.ids,
-            [s.kind for s in self._specs],
-            self._poses[:, :2],
-            self._velocities,
-            np.array([s.radius for s in self._specs]),
-            self.smap,
+            self.t, ids, [s.kind for s in self._specs], self._poses[:, :2], self._velocities,
+            radii, self.smap,
         )
+
+    def on_plan(self, robot_id: str, plan: ContractPlan) -> None:
+        """A robot's agent adopted ``plan`` now (the contract is checked from the next step).
+
+        Plans of a body that is not a robot here are ignored."""
+        row = self._rows.get(robot_id)
+        if self.contract is None or row is None or self._specs[row].kind != "robot":
+            return
+        self.contract.on_plan(robot_id, plan, self.t)
+
+    def report(self, planner: dict, messages: dict) -> dict:
+        """metrics.json (DESIGN.md) plus ``contract_violations`` and the ``contract`` detail."""
+        out = self.metrics.to_dict(planner=planner, messages=messages)
+        if self.contract is not None:
+            contract = self.contract.summary()
+            out["contract_violations"] = contract["contract_violations"]
+            out["contract"] = contract
+        return out
 
     # ---------------------------------------------------------------- sensing and state
 
