@@ -35,7 +35,7 @@ from pathlib import Path
 
 import zenoh
 
-from schemas.bus import Bus, Inbox, open_bus
+from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.codec import encode
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.errors import SchemaError
@@ -80,15 +80,26 @@ class _Human:
         self.joined_at: float | None = None
         self.refused: str | None = None
         self.left = False
+        self._log = RateLimitedLog(_log, 5.0)
+
+    def _advance(self, stamp: float) -> bool:
+        """Sim time only moves forward: a clock or state stamped before it is refused
+        (a stale or forged message would rewind the script)."""
+        if self.sim_t is not None and stamp < self.sim_t:
+            self.inbox.rejected["clock/went_back"] += 1
+            self._log.warning("clock/went_back", f"rejected clock/went_back: {stamp:.3f} s "
+                              f"after {self.sim_t:.3f} s")
+            return False
+        self.sim_t = stamp
+        return True
 
     def poll(self, timeout_s: float) -> None:
         self.inbox.wait(timeout_s)
         for item in self.inbox.drain():
             msg = item.msg
-            if isinstance(msg, Clock):
-                self.sim_t = msg.stamp
-            elif isinstance(msg, WorldState):
-                self.sim_t = msg.stamp
+            if isinstance(msg, (Clock, WorldState)) and not self._advance(msg.stamp):
+                continue
+            if isinstance(msg, WorldState):
                 self.bodies = {b.id: b.kind for b in msg.bodies}
                 mine = [b for b in msg.bodies if b.id == self.id and b.kind == "human"]
                 self.pose = (mine[0].x, mine[0].y, mine[0].yaw) if mine else self.pose
