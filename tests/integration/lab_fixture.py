@@ -45,13 +45,18 @@ class Lab:
         config.insert_json5("connect/timeout_ms", str(CLIENT_TIMEOUT_MS))
         return config
 
-    def edited(self, user: str, edit: Callable[[dict], None]) -> zenoh.Config:
-        """The client config of ``user`` changed by ``edit`` (a dict of the JSON5 body);
-        it waits at most 4 s for the router to let it in."""
+    def body(self, user: str) -> dict:
+        """The JSON5 body of ``user``'s client config, as a dict."""
         text = self.clients[user].read_text()
-        body = json.loads("\n".join(line for line in text.splitlines()
-                                    if not line.startswith("//")))
-        body["connect"]["timeout_ms"] = EDITED_TIMEOUT_MS
+        return json.loads("\n".join(line for line in text.splitlines()
+                                     if not line.startswith("//")))
+
+    def edited(self, user: str, edit: Callable[[dict], None],
+               timeout_ms: int = EDITED_TIMEOUT_MS) -> zenoh.Config:
+        """The client config of ``user`` changed by ``edit`` (a dict of the JSON5 body);
+        it waits at most ``timeout_ms`` for the router to let it in."""
+        body = self.body(user)
+        body["connect"]["timeout_ms"] = timeout_ms
         edit(body)
         return zenoh.Config.from_json5(json.dumps(body))
 
@@ -69,12 +74,13 @@ def wait_listening(port: int, proc: subprocess.Popen, timeout_s: float = 15.0) -
 
 
 @contextmanager
-def running_lab(root: Path, ns: str, robots: Sequence[str],
-                limits: FloodLimits | None) -> Iterator[Lab]:
+def running_lab(root: Path, ns: str, robots: Sequence[str], limits: FloodLimits | None,
+                humans: Sequence[str] = ()) -> Iterator[Lab]:
     """A lab router process on a free loopback TLS port, stopped on exit."""
     port = free_port()
     layout = LabLayout(listen=f"tls/127.0.0.1:{port}", router_host="127.0.0.1", port=port)
-    clients = write_lab(root / "cfg", KeySpace(ns), robots, layout, limits=limits)
+    clients = write_lab(root / "cfg", KeySpace(ns), robots, layout, humans=humans,
+                        limits=limits)
     group = Children(root)
     try:
         router = group.start("router", "router", "--config", str(root / "cfg/router.json5"))
