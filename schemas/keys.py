@@ -110,6 +110,14 @@ class KeySpace:
     def sim_clock(self) -> str:
         return f"{self.ns}/sim/clock"
 
+    def sim_status(self) -> str:
+        """sim_world's ProcessStatus (1 Hz): inputs received and rejected by reason."""
+        return f"{self.ns}/sim/status"
+
+    def mocap_status(self) -> str:
+        """mocap_bridge's ProcessStatus (1 Hz): frames received, dropped, poses published."""
+        return f"{self.ns}/mocap/status"
+
     def alive(self, role: str, entity_id: str) -> str:
         """Liveliness token key ``NS/alive/ROLE/ID``."""
         entity = entity_id if entity_id == ANY else validate_id(entity_id)

@@ -2,9 +2,9 @@
 
 Every message is a frozen pydantic v2 model with ``extra="forbid"`` and strict types (no
 "1.0"-string-to-float coercion at the trust boundary), a ``TYPE_TAG`` and a
-``SCHEMA_VERSION``, a ``stamp`` (s, finite, >= 0; sim time or sender wall time) and a
-``frame_id``. Physical floats are finite unless a docstring says otherwise. Units are SI,
-frames REP-103 (x forward, y left, yaw counter-clockwise from +x).
+``SCHEMA_VERSION``, a ``stamp`` (s, finite, 0 <= stamp <= :data:`MAX_STAMP`; sim time or
+sender wall time) and a ``frame_id``. Physical floats are finite unless a docstring says
+otherwise. Units are SI, frames REP-103 (x forward, y left, yaw counter-clockwise from +x).
 
 Array fields (:class:`F32Array`) hold read-only, C-contiguous, little-endian float32 1-D
 arrays. They are converted with one vectorised numpy call, never element by element, and
@@ -26,6 +26,7 @@ from pydantic_core import PydanticCustomError, core_schema
 __all__ = [
     "MAX_BEAMS",
     "MAX_BODIES",
+    "MAX_STAMP",
     "MESSAGE_TYPES",
     "WIRE_FLOAT32",
     "AgentStatus",
@@ -40,6 +41,7 @@ __all__ = [
     "MocapFrame",
     "PlanInfo",
     "Pose2D",
+    "ProcessStatus",
     "SimEvent",
     "Twist2D",
     "WorldState",
@@ -50,6 +52,9 @@ __all__ = [
 MAX_BEAMS: Final = 4096
 #: most bodies in a MocapFrame or WorldState
 MAX_BODIES: Final = 1024
+#: latest stamp (s) any message may carry: year 2286 as wall time, and still a u64 count of
+#: nanoseconds (MCAP log times); a larger stamp is a corrupt clock, not a time
+MAX_STAMP: Final = 1e10
 #: dtype of every array field, and of its bytes on the wire
 WIRE_FLOAT32: Final = np.dtype("<f4")
 
@@ -123,7 +128,7 @@ def _array_to_list(arr: np.ndarray) -> list[float]:
     return [float(x) for x in arr.tolist()]
 
 
-Stamp = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Stamp = Annotated[float, Field(ge=0.0, le=MAX_STAMP, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -279,6 +284,9 @@ class PlanInfo(Message):
         return self
 
 
+#: counts by name or reason (status messages): at most 64 names of at most 64 characters
+Counts = Annotated[dict[Annotated[str, Field(max_length=64)], Count], Field(max_length=64)]
+
 AgentState = Literal["waiting", "navigating", "holding", "arrived", "stale", "estop"]
 
 
@@ -303,7 +311,27 @@ class AgentStatus(Message):
     latency_ms_median: NonNeg
     latency_ms_p99: NonNeg
     deadline_misses: Count
-    rejected: Annotated[dict[Annotated[str, Field(max_length=64)], Count], Field(max_length=64)]
+    rejected: Counts
+
+
+class ProcessStatus(Message):
+    """Periodic (1 Hz) health of a process that is not an agent (sim_world, mocap_bridge).
+
+    ``process`` names it (``sim``, ``mocap``); ``uptime_s`` is wall time since it started.
+    ``received`` counts accepted inputs by subscription name, ``rejected`` dropped ones as
+    ``"<input>/<reason>"`` (decode reasons, or the process's own, e.g. ``cmd_vel/unknown_body``,
+    ``frame/out_of_order``), ``published`` what it sent by output name. Counts are totals since
+    start, so a reader sees rejections as increases.
+    """
+
+    TYPE_TAG: ClassVar[str] = "insetnav/ProcessStatus"
+
+    frame_id: FrameId = "world"
+    process: EntityId
+    uptime_s: NonNeg
+    received: Counts
+    rejected: Counts
+    published: Counts
 
 
 class MocapBody(BaseModel):
@@ -398,7 +426,7 @@ class EStop(Message):
 
 
 MESSAGE_TYPES: Final[tuple[type[Message], ...]] = (
-    LaserScan, Pose2D, Twist2D, Goal, PlanInfo, AgentStatus,
+    LaserScan, Pose2D, Twist2D, Goal, PlanInfo, AgentStatus, ProcessStatus,
     MocapFrame, WorldState, SimEvent, Clock, EStop,
 )
 

@@ -20,6 +20,7 @@ from schemas.messages import (
     MocapFrame,
     PlanInfo,
     Pose2D,
+    ProcessStatus,
     SimEvent,
     Twist2D,
     WorldState,
@@ -31,6 +32,7 @@ positive = st.floats(min_value=1e-6, max_value=1e3, allow_nan=False)
 stamps = st.floats(min_value=0.0, max_value=1e9, allow_nan=False)
 ids = st.from_regex(r"[A-Za-z0-9_-]{1,64}", fullmatch=True)
 text = st.text(max_size=40)
+counts = st.dictionaries(st.text(max_size=64), st.integers(0, 2**40), max_size=64)
 
 
 @st.composite
@@ -85,6 +87,9 @@ STRATEGIES: dict[type[Message], st.SearchStrategy[Message]] = {
         plans=st.integers(0, 2**40), compute_ms_median=nonneg, compute_ms_p99=nonneg,
         latency_ms_median=nonneg, latency_ms_p99=nonneg, deadline_misses=st.integers(0, 2**31),
         rejected=st.dictionaries(st.text(max_size=20), st.integers(0, 2**31), max_size=6)),
+    ProcessStatus: st.builds(
+        ProcessStatus, stamp=stamps, process=ids, uptime_s=nonneg,
+        received=counts, rejected=counts, published=counts),
     MocapFrame: st.builds(MocapFrame, stamp=stamps, frame_number=st.integers(0, 2**40),
                           bodies=st.lists(mocap_bodies, max_size=8)),
     WorldState: st.builds(WorldState, stamp=stamps, step=st.integers(0, 2**40),

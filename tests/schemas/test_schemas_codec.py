@@ -17,6 +17,7 @@ from schemas.errors import DECODE_REASONS, DecodeError
 from schemas.messages import (
     MAX_BEAMS,
     MAX_BODIES,
+    MAX_STAMP,
     MESSAGE_TYPES,
     LaserScan,
     Message,
@@ -153,6 +154,16 @@ def test_non_finite_pose_is_invalid(field: str, bad: float) -> None:
     m = wire_map(Pose2D(stamp=1.0, x=0.0, y=0.0, yaw=0.0))
     m[field] = bad
     assert reason_of(pack(m), Pose2D) == "invalid"
+
+
+@pytest.mark.parametrize("stamp", [1.0000001e10, 1e12, 1e300])
+def test_stamps_beyond_max_stamp_are_invalid(stamp: float) -> None:
+    """A corrupt clock (or a far-future forgery) fails at decoding, before any time math."""
+    m = wire_map(Pose2D(stamp=1.0, x=0.0, y=0.0, yaw=0.0))
+    m["stamp"] = stamp
+    assert reason_of(pack(m), Pose2D) == "invalid"
+    m["stamp"] = MAX_STAMP
+    assert decode(pack(m), Pose2D).stamp == MAX_STAMP
 
 
 def test_negative_stamp_and_string_numbers_are_invalid() -> None:

@@ -30,6 +30,7 @@ from schemas.messages import (
     MocapFrame,
     PlanInfo,
     Pose2D,
+    ProcessStatus,
     SimEvent,
     Twist2D,
     WorldState,
@@ -128,6 +129,22 @@ CASES: list[tuple[Message, dict[str, object], str]] = [
             "3939cb3ff0000000000000b16c6174656e63795f6d735f6d656469616ecb4000000000000000ae6c"
             "6174656e63795f6d735f703939cb4010000000000000af646561646c696e655f6d697373657300a8"
             "72656a656374656482a7696e76616c696403aa77726f6e675f7479706501"
+        ),
+    ),
+    (
+        ProcessStatus(stamp=7.5, process="sim", uptime_s=3.0, received={"cmd_vel": 120},
+                      rejected={"cmd_vel/unknown_body": 1, "cmd_vel/malformed": 2},
+                      published={"state": 60, "scan": 15}),
+        {"t": "insetnav/ProcessStatus", "v": 1, "stamp": 7.5, "frame_id": "world",
+         "process": "sim", "uptime_s": 3.0, "received": {"cmd_vel": 120},
+         "rejected": {"cmd_vel/malformed": 2, "cmd_vel/unknown_body": 1},  # keys sorted
+         "published": {"scan": 15, "state": 60}},
+        (
+            "89a174b6696e7365746e61762f50726f63657373537461747573a17601a57374616d70cb401e0000"
+            "00000000a86672616d655f6964a5776f726c64a770726f63657373a373696da8757074696d655f73"
+            "cb4008000000000000a8726563656976656481a7636d645f76656c78a872656a656374656482b163"
+            "6d645f76656c2f6d616c666f726d656402b4636d645f76656c2f756e6b6e6f776e5f626f647901a9"
+            "7075626c697368656482a47363616e0fa573746174653c"
         ),
     ),
     (

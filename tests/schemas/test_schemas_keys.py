@@ -28,6 +28,7 @@ def test_builders_match_the_design_table() -> None:
     assert k.mocap_frame() == "insetnav/mocap/frame"
     assert (k.sim_state(), k.sim_events(), k.sim_clock()) == (
         "insetnav/sim/state", "insetnav/sim/events", "insetnav/sim/clock")
+    assert (k.sim_status(), k.mocap_status()) == ("insetnav/sim/status", "insetnav/mocap/status")
     assert k.alive("agent", "r1") == "insetnav/alive/agent/r1"
     assert k.alive_all() == "insetnav/alive/**"
     assert KeySpace().ns == "insetnav"
