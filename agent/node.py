@@ -12,6 +12,7 @@ import logging
 import sys
 import threading
 import time
+from collections import Counter
 
 import zenoh
 
@@ -84,9 +85,25 @@ class ClockSkewWatch:
                               "check time sync (chrony)")
 
 
+class RejectionLog:
+    """Logs the runtime's own rejections (the inbox logs decoding's), at most once per reason
+    per interval, with the running count, so a flood of bad input costs a few lines."""
+
+    def __init__(self, interval_s: float = 5.0) -> None:
+        self._log = RateLimitedLog(_log, interval_s)
+        self._seen: Counter[str] = Counter()
+
+    def update(self, rejected: Counter[str]) -> None:
+        for reason, n in rejected.items():
+            if n > self._seen[reason]:
+                self._seen[reason] = n
+                self._log.warning(reason, f"rejected {reason} ({n} so far)")
+
+
 def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
           cmd_pub, plan_pub, status_pub, skew: ClockSkewWatch) -> None:
     next_status = time.monotonic()
+    rejections = RejectionLog()
     tick = min(0.05, runtime.params.pose_timeout_s / 2)
     while not stop.is_set():
         inbox.wait(tick)
@@ -97,6 +114,7 @@ def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
             if item.name == "pose":
                 skew.check(item.msg.stamp, time.time())
             _dispatch(runtime, item.name, item.msg, cmd_pub, plan_pub)
+        rejections.update(runtime.rejected)
         busy = time.monotonic() - started
         if busy > 1.0 / runtime.params.scan_rate_hz:
             _log.warning("handling one batch of input took %.0f ms", busy * 1e3)

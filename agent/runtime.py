@@ -9,6 +9,13 @@ input stops arriving at all.
 Safety rules, in order: an engaged e-stop, no goal, an invalid or missing scan,
 a pose that is stale, out of order or missing at the scan stamp, each give a
 zero command; the robot moves only on a fresh plan and a fresh pose.
+
+Input checks beyond decoding (counted in ``rejected`` as ``<input>/<reason>``): a pose or
+goal with |x| or |y| beyond ``WORLD_LIMIT_M`` (``out_of_range``); a pose whose stamp is not
+newer than the newest (``out_of_order``) or leaps more than 10 s ahead of it (``stamp_jump``,
+see :mod:`agent.pose_buffer`, which also recovers from a real mocap restart); a scan whose
+angle_min is outside [-2 pi, 2 pi] (``out_of_range``: no LiDAR reports that). A refused
+pose is answered with a zero command; a restarted pose time base drops the adopted waypoint.
 """
 
 from __future__ import annotations
@@ -20,7 +27,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.messages import AgentStatus, EStop, Goal, LaserScan, PlanInfo, Pose2D, Twist2D
+from schemas.messages import (
+    WORLD_LIMIT_M,
+    AgentStatus,
+    EStop,
+    Goal,
+    LaserScan,
+    PlanInfo,
+    Pose2D,
+    Twist2D,
+)
 
 from .errors import InvalidGoalError, InvalidScanError
 from .params import NavigatorParams
@@ -31,6 +47,10 @@ from .pose_buffer import PoseBuffer
 from .scan import ScanInput
 
 __all__ = ["AgentRuntime", "RuntimeStats"]
+
+
+def _in_world(x: float, y: float) -> bool:
+    return abs(x) <= WORLD_LIMIT_M and abs(y) <= WORLD_LIMIT_M
 
 
 def _percentile(values: deque[float], q: float) -> float:
@@ -82,6 +102,9 @@ class AgentRuntime:
 
     # -- inputs ---------------------------------------------------------------------
     def on_goal(self, msg: Goal) -> None:
+        if not _in_world(msg.x, msg.y):
+            self.rejected["goal/out_of_range"] += 1
+            return
         self._set_goal(msg.x, msg.y, msg.tolerance)
 
     def _set_goal(self, x: float, y: float, tolerance: float) -> None:
@@ -104,6 +127,9 @@ class AgentRuntime:
 
     def on_scan(self, msg: LaserScan) -> PlanInfo | None:
         """Plan on the newest scan; if the pose at its stamp has not arrived yet, wait for it."""
+        if not abs(msg.angle_min) <= 2.0 * math.pi:
+            self.rejected["scan/out_of_range"] += 1
+            return None
         self._pending_scan = (msg, self._clock())
         self._last_input_wall = self._pending_scan[1]
         return self._try_plan()
@@ -111,8 +137,13 @@ class AgentRuntime:
     def on_pose(self, msg: Pose2D) -> tuple[Twist2D, PlanInfo | None]:
         """Control against the adopted waypoint; also completes a scan waiting for this pose."""
         self._last_input_wall = self._clock()
-        if not self.poses.add(msg.stamp, msg.x, msg.y, msg.yaw):
-            self.rejected["pose/out_of_order"] += 1
+        verdict = (self.poses.offer(msg.stamp, msg.x, msg.y, msg.yaw)
+                   if _in_world(msg.x, msg.y) else "out_of_range")
+        if verdict == "rebased":  # a new time base: plans of the old one are not fresh
+            self._plan_stamp = self._pending_scan = None
+            self.navigator.hold()
+        elif verdict is not None:
+            self.rejected[f"pose/{verdict}"] += 1
             return self._command(msg.stamp, 0.0, 0.0), None
         plan = self._try_plan()
         return self._control(msg), plan

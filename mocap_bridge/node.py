@@ -1,4 +1,11 @@
-"""``insetnav mocap``: mocap frames to ``NS/robot/ID/pose``, one key per tracked robot."""
+"""``insetnav mocap``: mocap frames to ``NS/robot/ID/pose``, one key per tracked robot.
+
+Every second a ProcessStatus on ``NS/mocap/status`` says how many frames came, how many were
+rejected and why (``frame/<decode reason>`` from the source, ``frame/out_of_order`` and
+``frame/stamp_jump`` from :class:`~mocap_bridge.convert.FrameFilter`, ``body/<reason>`` from
+:func:`~mocap_bridge.convert.frame_to_poses`, ``source/<reason>`` for Vicon datagrams), and
+how many poses went out. Rejections are also logged, at most once per reason per 5 s.
+"""
 
 from __future__ import annotations
 
@@ -7,18 +14,19 @@ import logging
 import sys
 import threading
 import time
+from collections import Counter
 
 import numpy as np
 import zenoh
 
-from schemas.bus import TypedPublisher, open_bus
+from schemas.bus import Bus, RateLimitedLog, TypedPublisher, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace
-from schemas.messages import Pose2D
+from schemas.messages import MAX_BODIES, MocapFrame, Pose2D, ProcessStatus
 
 from .convert import FrameFilter, frame_to_poses, parse_mapping
 from .errors import MocapError
-from .sources import SOURCE_KINDS, make_source, parse_source_spec
+from .sources import SOURCE_KINDS, FrameSource, make_source, parse_source_spec
 
 __all__ = ["StaleWatch", "main", "register", "run"]
 
@@ -28,6 +36,8 @@ _log = logging.getLogger("insetnav.mocap")
 STALE_AFTER_S = 0.5
 #: how often (s) a stream that stays stale is reported again
 STALE_REPEAT_S = 5.0
+#: period (s) of the ProcessStatus on NS/mocap/status
+STATUS_PERIOD_S = 1.0
 
 
 class StaleWatch:
@@ -58,6 +68,80 @@ class StaleWatch:
         return True
 
 
+class _Bridge:
+    """Frames in, poses out, with the counts of the status (one per process)."""
+
+    def __init__(self, bus: Bus, source: FrameSource, mapping: dict[str, str] | None,
+                 noise_std: float, rate_hz: float | None, rng: np.random.Generator) -> None:
+        self.bus = bus
+        self.source = source
+        self.mapping = mapping
+        self.noise_std = noise_std
+        self.rng = rng
+        self.publishers: dict[str, TypedPublisher[Pose2D]] = {}
+        self.frames = FrameFilter()
+        self.bodies: Counter[str] = Counter()
+        self.received = 0
+        self.poses = 0
+        self.min_period = 0.0 if rate_hz is None else 1.0 / rate_hz
+        self.last_sent = -np.inf
+        self.started = time.monotonic()
+        self.newest_stamp = 0.0
+        self._log = RateLimitedLog(_log)
+        self._logged: Counter[str] = Counter()
+        self.status_pub = bus.publisher(bus.keys.mocap_status(), ProcessStatus,
+                                        drop_when_congested=True)
+
+    def handle(self, batch: list[MocapFrame]) -> None:
+        for frame in batch:
+            self.received += 1
+            if self.frames.check(frame) is not None:
+                continue
+            self.newest_stamp = frame.stamp
+            if 0.0 <= frame.stamp - self.last_sent < self.min_period - 1e-9:
+                continue
+            self.last_sent = frame.stamp
+            for robot_id, pose in frame_to_poses(frame, self.mapping, self.noise_std, self.rng,
+                                                 self.bodies):
+                pub = self.publishers.get(robot_id)
+                if pub is None:
+                    if len(self.publishers) >= MAX_BODIES:
+                        self.bodies["too_many_robots"] += 1
+                        continue
+                    pub = self.publishers[robot_id] = self.bus.publisher(
+                        self.bus.keys.robot_pose(robot_id), Pose2D, express=True)
+                pub.put(pose)
+                self.poses += 1
+        self._log_new_rejections()
+
+    def rejected(self) -> dict[str, int]:
+        """Rejections by ``<input>/<reason>`` (module docstring)."""
+        out: Counter[str] = Counter()
+        for reason, n in self.source.rejected.items():
+            out[reason if reason.startswith("frame/") else f"source/{reason}"] += n
+        for reason, n in self.frames.reasons.items():
+            if reason != "rebased":
+                out[f"frame/{reason}"] += n
+        for reason, n in self.bodies.items():
+            out[f"body/{reason}"] += n
+        return dict(out)
+
+    def _log_new_rejections(self) -> None:
+        for reason, n in self.rejected().items():
+            if reason.startswith("frame/") and reason[6:] not in self.frames.reasons:
+                continue  # a decode reason: the bus's inbox logged it already
+            if n > self._logged[reason]:
+                self._logged[reason] = n
+                self._log.warning(reason, f"rejected mocap input: {reason} ({n} so far)")
+
+    def status(self) -> ProcessStatus:
+        return ProcessStatus(
+            stamp=self.newest_stamp, process="mocap", uptime_s=time.monotonic() - self.started,
+            received={"frame": self.received}, rejected=self.rejected(),
+            published={"pose": self.poses, "robots": len(self.publishers),
+                       "rebased": self.frames.reasons["rebased"]})
+
+
 def main(config: zenoh.Config, keys: KeySpace, source_spec: str, mapping: dict[str, str] | None,
          noise_std: float, rate_hz: float | None, rng: np.random.Generator,
          stop: threading.Event, replay_speed: float = 1.0) -> int:
@@ -68,11 +152,9 @@ def main(config: zenoh.Config, keys: KeySpace, source_spec: str, mapping: dict[s
             _log.error("%s", err)
             return 2
         bus.liveliness_token(keys.alive("mocap", "bridge"))
-        publishers: dict[str, TypedPublisher[Pose2D]] = {}
-        frames = FrameFilter()
-        min_period = 0.0 if rate_hz is None else 1.0 / rate_hz
-        last_sent = -np.inf
+        bridge = _Bridge(bus, source, mapping, noise_std, rate_hz, rng)
         stale = StaleWatch(STALE_AFTER_S, STALE_REPEAT_S, time.monotonic())
+        next_status = time.monotonic()
         try:
             while not stop.is_set() and not source.finished:
                 batch = source.poll(0.1)
@@ -81,22 +163,14 @@ def main(config: zenoh.Config, keys: KeySpace, source_spec: str, mapping: dict[s
                     stale.frame(now)
                 else:
                     stale.check(now)
-                for frame in batch:
-                    if not frames.accept(frame):
-                        continue
-                    if frame.stamp - last_sent < min_period - 1e-9:
-                        continue
-                    last_sent = frame.stamp
-                    for robot_id, pose in frame_to_poses(frame, mapping, noise_std, rng):
-                        pub = publishers.get(robot_id)
-                        if pub is None:
-                            pub = publishers[robot_id] = bus.publisher(
-                                keys.robot_pose(robot_id), Pose2D, express=True)
-                        pub.put(pose)
+                bridge.handle(batch)
+                if now >= next_status:
+                    bridge.status_pub.put(bridge.status())
+                    next_status = now + STATUS_PERIOD_S
         finally:
             source.close()
-    _log.info("mocap bridge stopped; %d frames dropped as repeated/out of order; "
-              "rejected by the source: %s", frames.dropped, source.rejected or "none")
+    _log.info("mocap bridge stopped; %d frames in, %d poses out; rejected: %s",
+              bridge.received, bridge.poses, bridge.rejected() or "none")
     return 0
 
 

@@ -29,6 +29,7 @@ __all__ = [
     "MAX_STAMP",
     "MESSAGE_TYPES",
     "WIRE_FLOAT32",
+    "WORLD_LIMIT_M",
     "AgentStatus",
     "BodyState",
     "Clock",
@@ -55,6 +56,9 @@ MAX_BODIES: Final = 1024
 #: latest stamp (s) any message may carry: year 2286 as wall time, and still a u64 count of
 #: nanoseconds (MCAP log times); a larger stamp is a corrupt clock, not a time
 MAX_STAMP: Final = 1e10
+#: largest |x| or |y| (m) a consumer takes for a place rather than garbage (no lab or
+#: simulated world here is 10 km across); checked by the consumers, not by decoding
+WORLD_LIMIT_M: Final = 1e4
 #: dtype of every array field, and of its bytes on the wire
 WIRE_FLOAT32: Final = np.dtype("<f4")
 

@@ -25,12 +25,13 @@ import json
 import logging
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import zenoh
 
-from schemas.bus import Bus, Inbox, Received, open_bus
+from schemas.bus import Bus, Inbox, RateLimitedLog, Received, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace
 from schemas.messages import (
@@ -41,6 +42,7 @@ from schemas.messages import (
     MocapBody,
     MocapFrame,
     PlanInfo,
+    ProcessStatus,
     SimEvent,
     Twist2D,
     WorldState,
@@ -48,13 +50,19 @@ from schemas.messages import (
 from schemas.scenario import Scenario, ScenarioError, load_scenario
 
 from .build import lidar_spec, world_from_scenario
-from .errors import SimError
+from .errors import SimError, UnknownBodyError
 from .people import Liveness, People
 from .world import World
 
 __all__ = ["main", "register", "run"]
 
 _log = logging.getLogger("insetnav.sim")
+
+#: period (s, wall clock) of the ProcessStatus on NS/sim/status
+STATUS_PERIOD_S = 1.0
+#: a command beyond this multiple of a body's v_max or w_max is garbage, not a request to
+#: go flat out: it is dropped (counted as ``out_of_range``) instead of clipped to the limit
+ABSURD_COMMAND_FACTOR = 10.0
 
 
 class SimNode:
@@ -73,7 +81,10 @@ class SimNode:
         self.robot_ids = [r.id for r in scenario.robots]
         self.estopped = False
         self.robot_estops: set[str] = set()
-        self.rejected_commands = 0
+        self.rejected: Counter[str] = Counter()  # our own reasons; decoding's are in the inbox
+        self._reject_log = RateLimitedLog(_log)
+        self._started_wall = time.monotonic()
+        self._next_status = self._started_wall
         spec = lidar_spec(scenario)
         self._scan_template = dict(
             angle_min=spec.angle_min, angle_max=spec.angle_max,
@@ -101,6 +112,8 @@ class SimNode:
         self.event_pub = bus.publisher(keys.sim_events(), SimEvent)
         self.people = People(bus, scenario, world, self.live, self.event_pub)
         self.clock_pub = bus.publisher(keys.sim_clock(), Clock, drop_when_congested=True)
+        self.status_pub = bus.publisher(keys.sim_status(), ProcessStatus,
+                                        drop_when_congested=True)
         bus.liveliness_token(keys.alive("sim", "world"))
         mocap_hz = scenario.sim.lockstep_mocap_hz if lockstep else scenario.sim.mocap_hz
         self._frame_every = max(1, round(scenario.sim.physics_hz / mocap_hz))
@@ -129,7 +142,7 @@ class SimNode:
             if body_id is None:
                 continue
             if not robot and body_id not in self.people.joined:
-                self.rejected_commands += 1  # a person not (or no longer) in the world
+                self._reject(f"{item.name}/not_joined", item.key)  # not (or no longer) here
                 continue
             if robot:
                 self._last_answer[body_id] = msg.answers_stamp
@@ -137,16 +150,55 @@ class SimNode:
                 continue  # only answers to this step's pose count in lockstep
             stopped = robot and (self.estopped or body_id in self.robot_estops)
             v, omega = (0.0, 0.0) if stopped else (msg.v, msg.omega)
+            problem = self._command_problem(body_id, robot, msg)
+            if problem is not None:
+                self._reject(f"{item.name}/{problem}", item.key)
+                continue
             try:
-                if robot and self.world.spec(body_id).kind != "robot":
-                    raise SimError(f"{body_id} is not a robot")
                 self.world.set_command(body_id, v, omega)
             except SimError:
-                self.rejected_commands += 1
+                self._reject(f"{item.name}/refused_by_world", item.key)
                 continue
             if item.name == "cmd_vel":
                 answered.add(body_id)
         return answered
+
+    def _command_problem(self, body_id: str, robot: bool, msg: Twist2D) -> str | None:
+        """Why a decoded command must not drive ``body_id`` (None: it may)."""
+        try:
+            spec = self.world.spec(body_id)
+        except UnknownBodyError:
+            return "unknown_body"
+        if robot and spec.kind != "robot":
+            return "not_a_robot"
+        if (abs(msg.v) > ABSURD_COMMAND_FACTOR * spec.v_max
+                or abs(msg.omega) > ABSURD_COMMAND_FACTOR * spec.w_max):
+            return "out_of_range"
+        return None
+
+    def _reject(self, reason: str, key: str) -> None:
+        self.rejected[reason] += 1
+        self._reject_log.warning(reason, f"rejected a command on {key}: {reason} "
+                                         f"({self.rejected[reason]} so far)")
+
+    @property
+    def rejected_commands(self) -> int:
+        """Every command dropped after decoding, by the node or by the world."""
+        return sum(self.rejected.values()) + self.world.rejected_commands
+
+    def publish_status(self) -> None:
+        """The 1 Hz ProcessStatus: inputs received, rejected by reason, what went out."""
+        now = time.monotonic()
+        if now < self._next_status:
+            return
+        self._next_status = now + STATUS_PERIOD_S
+        rejected = self.inbox.rejected + self.rejected
+        if self.world.rejected_commands:
+            rejected["cmd_vel/ignored_by_world"] = self.world.rejected_commands
+        self.status_pub.put(ProcessStatus(
+            stamp=self.world.t, process="sim", uptime_s=now - self._started_wall,
+            received=dict(self.inbox.received), rejected=dict(rejected),
+            published={"mocap_frame": self._frame_number, "step": self.world.step_index}))
 
     def _on_estop(self, item: Received, msg: EStop) -> None:
         """Latch an e-stop; engaging one stops the robots it covers now, not at the timeout."""
@@ -235,6 +287,7 @@ class SimNode:
         deadline = time.monotonic() + timeout_s
         wanted = set(self.robot_ids)
         while not stop.is_set() and time.monotonic() < deadline:
+            self.publish_status()
             if wanted <= self.live.snapshot():
                 return
             self.inbox.wait(0.05)
@@ -246,6 +299,7 @@ class SimNode:
 
     def step(self, stop: threading.Event) -> None:
         world = self.world
+        self.publish_status()
         self.people.sync()
         frame_step = world.step_index % self._frame_every == 0
         if self.lockstep:
