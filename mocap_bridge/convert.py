@@ -3,9 +3,10 @@
 What the bridge refuses, so that no bad frame becomes a pose (counted by reason):
 
 * frames (:class:`FrameFilter`): ``out_of_order`` (number or stamp not newer than the last
-  accepted frame: repeated or reordered) and ``stamp_jump`` (more than ``max_jump_s`` ahead of
-  it: a corrupt or forged stamp). Neither moves the filter, so one bad frame cannot freeze
-  the stream. A source that really restarted or stepped its clock sends frames consistent
+  accepted frame: repeated or reordered), ``stamp_jump`` (more than ``max_jump_s`` ahead of
+  it: a corrupt or forged stamp) and ``number_jump`` (frame number more than
+  ``max_number_jump`` ahead). None moves the filter, so one bad frame cannot freeze the
+  stream. A source that really restarted or stepped its clock sends frames consistent
   among themselves; after ``rebase_after`` such dropped frames in a row the filter re-anchors
   on them (``rebased``), costing a tenth of a second of poses at 100 Hz.
 * bodies (:func:`frame_to_poses`): ``bad_name`` (unmapped, and not a valid robot id),
@@ -55,8 +56,9 @@ class FrameFilter:
     """
 
     def __init__(self, max_jump_s: float = 10.0, rebase_after: int = 10,
-                 chain_gap_s: float = 1.0) -> None:
+                 chain_gap_s: float = 1.0, max_number_jump: int = 100_000) -> None:
         self._max_jump = max_jump_s
+        self._max_number_jump = max_number_jump
         self._rebase_after = rebase_after
         self._chain_gap = chain_gap_s
         self._last: tuple[int, float] | None = None
@@ -68,10 +70,14 @@ class FrameFilter:
         """None when ``frame`` is accepted (it becomes the last one), else why it is not."""
         here = (frame.frame_number, frame.stamp)
         last = self._last
-        if last is None or (here[0] > last[0] and last[1] < here[1] <= last[1] + self._max_jump):
+        if last is None or (last[0] < here[0] <= last[0] + self._max_number_jump
+                            and last[1] < here[1] <= last[1] + self._max_jump):
             self._last, self._chain = here, []
             return None
-        reason = "out_of_order" if here[0] <= last[0] or here[1] <= last[1] else "stamp_jump"
+        if here[0] <= last[0] or here[1] <= last[1]:
+            reason = "out_of_order"
+        else:
+            reason = "stamp_jump" if here[1] > last[1] + self._max_jump else "number_jump"
         if self._chain and not (self._chain[-1][0] < here[0] and
                                 self._chain[-1][1] < here[1] <= self._chain[-1][1]
                                 + self._chain_gap):
