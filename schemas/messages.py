@@ -53,10 +53,10 @@ __all__ = [
 MAX_BEAMS: Final = 4096
 #: most bodies in a MocapFrame or WorldState
 MAX_BODIES: Final = 1024
-#: latest stamp (s) any message may carry: year 2096 as wall time, and it still fits the u32
-#: seconds of a Foxglove/ROS Timestamp and i64 nanoseconds (MCAP log times); a larger stamp
-#: is a corrupt clock, not a time
-MAX_STAMP: Final = 4e9
+#: latest stamp (s) any message may carry: the int32 seconds of a ROS 2 Time (January 2038
+#: as wall time), so every stamp also fits the ROS 2 bridge's headers, a Foxglove Timestamp
+#: and an MCAP log time; a larger stamp is a corrupt clock, not a time
+MAX_STAMP: Final = float(2**31 - 1)
 #: largest |x| or |y| (m) a consumer takes for a place rather than garbage (no lab or
 #: simulated world here is 10 km across); checked by the consumers, not by decoding
 WORLD_LIMIT_M: Final = 1e4

@@ -156,7 +156,7 @@ def test_non_finite_pose_is_invalid(field: str, bad: float) -> None:
     assert reason_of(pack(m), Pose2D) == "invalid"
 
 
-@pytest.mark.parametrize("stamp", [4.000001e9, 1e12, 1e300])
+@pytest.mark.parametrize("stamp", [2.0**31, 4e9, 1e12, 1e300])
 def test_stamps_beyond_max_stamp_are_invalid(stamp: float) -> None:
     """A corrupt clock (or a far-future forgery) fails at decoding, before any time math."""
     m = wire_map(Pose2D(stamp=1.0, x=0.0, y=0.0, yaw=0.0))
