@@ -24,8 +24,8 @@ from schemas.codec import MAX_PAYLOAD, decode, encode
 from schemas.errors import DecodeError
 from schemas.messages import MAX_BEAMS, MAX_STAMP, Message
 
-__all__ = ["bad_numbers", "decode_reason", "draw", "garbage", "rejection_lines", "send",
-           "wire", "with_fields"]
+__all__ = ["bad_numbers", "decode_reason", "draw", "extreme", "garbage", "rejection_lines",
+           "send", "wire", "with_fields"]
 
 Payload = tuple[bytes, str]
 
@@ -123,6 +123,17 @@ def with_fields(valid: Message, changes: st.SearchStrategy[dict[str, object]],
         return encode(msg), reason
 
     return changes.map(build).filter(lambda p: p is not None)  # type: ignore[return-value]
+
+
+def extreme(valid: Message) -> st.SearchStrategy[Payload]:
+    """Messages that decode but carry extreme values: a float field at +-1e300 or 0, the
+    stamp at MAX_STAMP; what an observer must survive (reason ``accepted``)."""
+    floats = [k for k, v in valid.__dict__.items() if isinstance(v, float) and k != "stamp"]
+    values = st.sampled_from([1e300, -1e300, 0.0, 5e-324])
+    changes = st.builds(lambda stamp, rest: {"stamp": stamp, **rest},
+                        st.sampled_from([MAX_STAMP, 0.0, 1.0]),
+                        st.dictionaries(st.sampled_from(floats), values) if floats else st.just({}))
+    return with_fields(valid, changes, "accepted")
 
 
 def draw(strategy: st.SearchStrategy[Payload], n: int, seed_value: int = 8) -> list[Payload]:
