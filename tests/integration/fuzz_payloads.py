@@ -128,7 +128,8 @@ def with_fields(valid: Message, changes: st.SearchStrategy[dict[str, object]],
 def extreme(valid: Message) -> st.SearchStrategy[Payload]:
     """Messages that decode but carry extreme values: a float field at +-1e300 or 0, the
     stamp at MAX_STAMP; what an observer must survive (reason ``accepted``)."""
-    floats = [k for k, v in valid.__dict__.items() if isinstance(v, float) and k != "stamp"]
+    fixed = ("stamp", "angle_min", "angle_max", "angle_increment")  # a scan's must agree
+    floats = [k for k, v in valid.__dict__.items() if isinstance(v, float) and k not in fixed]
     values = st.sampled_from([1e300, -1e300, 0.0, 5e-324])
     changes = st.builds(lambda stamp, rest: {"stamp": stamp, **rest},
                         st.sampled_from([MAX_STAMP, 0.0, 1.0]),

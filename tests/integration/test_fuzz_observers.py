@@ -82,15 +82,17 @@ def _wait_alive(bus: Bus, key: str, children, name: str) -> None:
 
 
 def _fuzz(session, targets: list[tuple[str, Message]], n: int, seed: int,
-          with_extremes: bool) -> int:
-    """Every target key gets ``n`` payloads; returns how many went out."""
+          with_extremes: bool, prime: bool = True) -> int:
+    """Every target key gets ``n`` payloads (after one valid message with ``prime``); returns
+    how many went out."""
     sent = 0
     for i, (key, valid) in enumerate(targets):
         other = POSE if not isinstance(valid, Pose2D) else GOAL
         payloads = draw(garbage(valid, other), n, seed + i)
         if with_extremes:
             payloads += draw(extreme(valid), n // 3, seed + 100 + i)
-        session.put(key, encode(valid))  # a good one first: channels, scene, latched keys
+        if prime:  # a good one first: channels, scene, latched keys
+            session.put(key, encode(valid))
         for data, _ in payloads:
             session.put(key, data)
             sent += 1
@@ -191,14 +193,16 @@ mode = "teleop"
 """
 
 
-def test_a_person_ignores_bad_state_clock_and_events(tmp_path, router, children):
+def _walking_person(tmp_path, router, children, ns: str) -> tuple[Bus, Inbox]:
+    """sim_world and a scripted person (0.3 m/s, 0.5 rad/s from the start, for good) who
+    has joined; the inbox gets the person's commands."""
     endpoint, session = router
-    keys = KeySpace("fuzzhuman")
+    keys = KeySpace(ns)
     common = ["--connect", endpoint, "--namespace", keys.ns]
     scenario = tmp_path / "s.toml"
     scenario.write_text(HUMAN_SCENARIO)
     script = tmp_path / "walk.txt"
-    script.write_text("0 0.3 0.5\n")  # from the start: 0.3 m/s, 0.5 rad/s, for good
+    script.write_text("0 0.3 0.5\n")
     children.start("sim", "sim", str(scenario), *common)
     bus = Bus(session, keys)
     _wait_alive(bus, keys.alive("sim", "world"), children, "sim")
@@ -207,15 +211,37 @@ def test_a_person_ignores_bad_state_clock_and_events(tmp_path, router, children)
     cmds = Inbox()
     bus.subscribe(cmds, keys.human_cmd_vel("h1"), Twist2D, "cmd", keep_every=100_000)
     deadline = time.monotonic() + 30
-    while not cmds.drain():
+    while not any(isinstance(i.msg, Twist2D) and i.msg.v > 0 for i in cmds.drain()):
         assert time.monotonic() < deadline, children.log("human")
         time.sleep(0.2)
+    return bus, cmds
+
+
+def test_a_person_ignores_bad_state_clock_and_events(tmp_path, router, children):
+    _, session = router
+    bus, cmds = _walking_person(tmp_path, router, children, "fuzzhuman")
+    keys = bus.keys
     targets = [(keys.sim_state(), STATE), (keys.sim_clock(), CLOCK), (keys.sim_events(), EVENT)]
-    sent = _fuzz(session, targets, 60, 60, with_extremes=False)
+    sent = _fuzz(session, targets, 60, 60, with_extremes=False, prime=False)
     time.sleep(0.5)
     seen = [item.msg for item in cmds.drain() if isinstance(item.msg, Twist2D)]
-    assert len(seen) > 10 and all((c.v, c.omega) == (0.3, 0.5) for c in seen), seen[-3:]
+    assert len(seen) > 10 and all((c.v, c.omega) == (0.3, 0.5) for c in seen), [
+        c for c in seen if (c.v, c.omega) != (0.3, 0.5)][:5]
     _ends_cleanly(children, "human")
     lines = rejection_lines(children.log("human"), r"rejected \S+: ")
-    assert lines * 5 < sent, lines
+    assert lines > 0 and lines * 5 < sent, lines
+    bus.close()
+
+
+@pytest.mark.xfail(strict=True, reason="sim_world/human_node.py takes any decoded Clock as the "
+                   "sim time: a stamp in the past stops the script (it should refuse a clock "
+                   "that goes back or leaps ahead, as the agent's pose buffer does)")
+def test_a_person_ignores_a_clock_that_goes_back(tmp_path, router, children):
+    _, session = router
+    bus, cmds = _walking_person(tmp_path, router, children, "fuzzclock")
+    for _ in range(200):
+        session.put(bus.keys.sim_clock(), encode(Clock(stamp=0.0, step=0, lockstep=False)))
+        time.sleep(0.005)
+    seen = [item.msg for item in cmds.drain() if isinstance(item.msg, Twist2D)]
+    assert seen and all((c.v, c.omega) == (0.3, 0.5) for c in seen)
     bus.close()
