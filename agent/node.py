@@ -20,6 +20,7 @@ from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace, validate_id
 from schemas.messages import (
+    WORLD_LIMIT_M,
     AgentStatus,
     EStop,
     Goal,
@@ -164,6 +165,9 @@ def run(args: argparse.Namespace) -> int:
         params = load_params(args.params) if args.params else NavigatorParams()
         if args.max_clock_skew is not None and not args.max_clock_skew > 0:
             raise ValueError("--max-clock-skew must be a positive number of seconds")
+        if args.goal is not None and not all(abs(v) <= WORLD_LIMIT_M for v in args.goal):
+            raise ValueError(f"--goal {args.goal[0]} {args.goal[1]}: expected finite "
+                             f"coordinates within +-{WORLD_LIMIT_M:g} m")
     except (ValueError, OSError, InvalidParamsError) as err:
         print(f"insetnav agent: {err}", file=sys.stderr)
         return 2

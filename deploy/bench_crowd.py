@@ -276,13 +276,29 @@ def _nulls(row: dict[str, object]) -> dict[str, object]:
     return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in row.items()}
 
 
+def seconds(text: str) -> float:
+    """A finite number of seconds >= 0 (argparse type: a bad one is refused before any run)."""
+    value = float(text)
+    if not 0.0 <= value < math.inf:
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds >= 0, got {text}")
+    return value
+
+
+def positive_seconds(text: str) -> float:
+    """A finite number of seconds > 0 (argparse type)."""
+    value = seconds(text)
+    if value == 0.0:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--agents", type=int_list, default=[16, 32, 64],
                         help="crowd sizes, comma-separated (default 16,32,64)")
-    parser.add_argument("--duration", type=float,
+    parser.add_argument("--duration", type=positive_seconds,
                         help="sim seconds per run (default: the circle swap's own limit)")
-    parser.add_argument("--warmup", type=float, default=5.0,
+    parser.add_argument("--warmup", type=seconds, default=5.0,
                         help="seconds of each process's life left out of CPU figures (default 5)")
     parser.add_argument("--out", help="keep the run folders here (default: a temporary folder)")
 

@@ -37,8 +37,8 @@ from deploy.processes import ProcessGroup, insetnav_argv
 from deploy.router import router_config
 from schemas.codec import decode, encode
 from schemas.connect import ConnectOptions, stop_on_signals, zenoh_config
-from schemas.errors import DecodeError
-from schemas.keys import KeySpace
+from schemas.errors import DecodeError, SchemaError
+from schemas.keys import KeySpace, validate_namespace
 from schemas.messages import AgentStatus, LaserScan, PlanInfo, Pose2D, Twist2D
 
 __all__ = ["add_arguments", "echo_main", "run", "runtime_cost", "synthetic_scan"]
@@ -317,12 +317,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--agents", type=int_list, default=[1, 32],
                         help="agent counts, comma-separated (default 1,32)")
-    parser.add_argument("--rounds", type=int, default=50,
+    parser.add_argument("--rounds", type=_positive_int, default=50,
                         help="scan periods (0.2 s) measured per case (default 50)")
-    parser.add_argument("--port", type=int, default=0, help="router port (default: a free one)")
-    parser.add_argument("--runtime-seconds", type=int, default=10,
+    parser.add_argument("--port", type=_port, default=0, help="router port (default: a free one)")
+    parser.add_argument("--runtime-seconds", type=_positive_int, default=10,
                         help="simulated seconds of the in-process runtime measurement (default 10)")
-    parser.add_argument("--namespace", default="insetnav_bench", help="key-space prefix")
+    parser.add_argument("--namespace", type=_namespace, default="insetnav_bench",
+                        help="key-space prefix")
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)  # argparse turns a ValueError into "invalid value"
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
+
+
+def _port(text: str) -> int:
+    value = int(text)
+    if not 0 <= value < 65536:
+        raise argparse.ArgumentTypeError(f"not a port (0 for a free one): {text}")
+    return value
+
+
+def _namespace(text: str) -> str:
+    try:
+        return validate_namespace(text)
+    except SchemaError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def echo_main(argv: list[str]) -> int:

@@ -23,6 +23,7 @@ import argparse
 import contextlib
 import json
 import math
+import sys
 import time
 from collections import defaultdict
 
@@ -336,9 +337,13 @@ def _print_replay(rep: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         pparams = PerceptionParams.model_validate(json.loads(args.params or "{}"))
+    except (ValueError, TypeError) as err:
+        print(f"insetnav bench perception: --params: {err}", file=sys.stderr)
+        return 2
+    try:
         args.nav_overrides = dict(json.loads(args.nav or "{}"))
     except (ValueError, TypeError) as err:
-        print(f"bench perception: bad --params or --nav: {err}")
+        print(f"insetnav bench perception: --nav: {err}", file=sys.stderr)
         return 2
     try:
         if args.closed_loop:
@@ -348,7 +353,7 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 _print_replay(out)  # type: ignore[arg-type]
     except (OSError, ValueError) as err:
-        print(f"bench perception: {err}")
+        print(f"insetnav bench perception: {err}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(out))

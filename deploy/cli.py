@@ -5,16 +5,24 @@ Subcommands live in their own modules and are imported only when used, so that
 the recorder or matplotlib. Each module named in :data:`COMMANDS` exposes
 ``register(subparsers) -> None``, which adds its parser and sets ``func``, a
 callable taking the parsed namespace and returning the exit code.
+
+Exit codes: 0 success, 1 failure at run time (e.g. no router to connect to), 2 bad arguments,
+scenario or config files, with nothing started; 130 Ctrl-C. Errors go to stderr as
+``insetnav COMMAND: ...`` naming the bad option, key or file, never as a traceback. The zenoh
+options every networked subcommand shares (``--connect``, ``--listen``, ``--zenoh-config``,
+``--namespace``) are checked here, before the subcommand runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-__all__ = ["COMMANDS", "build_parser", "main"]
+__all__ = ["COMMANDS", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "main"]
 
 #: subcommand -> module that registers it
 COMMANDS: dict[str, str] = {
@@ -38,6 +46,48 @@ COMMANDS: dict[str, str] = {
 
 #: exit code for bad arguments, scenario or config files (nothing was started)
 EXIT_USAGE = 2
+#: exit code for a failure while running (the arguments were fine)
+EXIT_FAILURE = 1
+
+
+def _message(err: BaseException) -> str:
+    """One line of a zenoh error: its Rust source locations dropped, a parse error's caret
+    drawing kept only as "line:column: problem"."""
+    text = re.sub(r" at /\S+\.rs:\d+\.?", "", str(err))
+    parse = re.match(r"\s*--> (\d+:\d+).*=\s*(.+)", text, re.S)
+    if parse:
+        return f"syntax error at {parse.group(1)}: {parse.group(2).strip()}"
+    return " ".join(text.split()) or type(err).__name__
+
+
+def _connection_problem(args: argparse.Namespace) -> str | None:
+    """Why the shared zenoh options of ``args`` cannot work (None: they can)."""
+    if not hasattr(args, "zenoh_config"):
+        return None
+    from schemas.connect import options_from_args, zenoh_config
+    from schemas.errors import SchemaError
+    from schemas.keys import validate_namespace
+
+    try:
+        validate_namespace(args.namespace)
+    except SchemaError as err:
+        return f"--namespace: {err}"
+    if args.zenoh_config and not Path(args.zenoh_config).is_file():
+        return f"--zenoh-config {args.zenoh_config}: no such file"
+    try:
+        zenoh_config(options_from_args(args))
+    except Exception as err:  # zenoh.ZError; zenoh is imported only by commands that use it
+        if not _is_zenoh_error(err):
+            raise
+        where = (f"--zenoh-config {args.zenoh_config}" if args.zenoh_config
+                 else "--connect/--listen")
+        return f"{where}: {_message(err)}"
+    return None
+
+
+def _is_zenoh_error(err: BaseException) -> bool:
+    zenoh = sys.modules.get("zenoh")
+    return zenoh is not None and isinstance(err, zenoh.ZError)
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -64,10 +114,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     first = args_list[0] if args_list else None
     parser = build_parser(first if first in COMMANDS else None)
     args = parser.parse_args(args_list)
+    problem = _connection_problem(args)
+    if problem is not None:
+        print(f"insetnav {args.command}: {problem}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except Exception as err:  # only zenoh's, e.g. no router to connect to; others propagate
+        if not _is_zenoh_error(err):
+            raise
+        print(f"insetnav {args.command}: zenoh: {_message(err)}", file=sys.stderr)
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":

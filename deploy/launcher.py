@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 import time
@@ -26,7 +27,8 @@ from agent.errors import InvalidParamsError
 from agent.params import params_from_mapping
 from schemas.bus import Bus, Inbox
 from schemas.connect import DEFAULT_NAMESPACE, stop_on_signals
-from schemas.keys import KeySpace
+from schemas.errors import SchemaError
+from schemas.keys import KeySpace, validate_namespace
 from schemas.messages import AgentStatus, Goal, PlanInfo, SimEvent, WorldState
 from schemas.scenario import (
     RobotConfig,
@@ -327,17 +329,42 @@ def _load(args: argparse.Namespace) -> Scenario:
     return scenario.model_copy(update=update) if update else scenario
 
 
+def _argument_problem(args: argparse.Namespace) -> str | None:
+    """Why the command line cannot start a run (None: it can); checked before anything starts."""
+    if args.agents is not None and not 1 <= args.agents <= 256:
+        return f"--agents {args.agents}: expected 1..256 robots"
+    if args.timeout is not None and not 0.0 < args.timeout < math.inf:
+        return f"--timeout {args.timeout}: expected a finite number of seconds > 0"
+    if args.seed is not None and not 0 <= args.seed < 2**63:
+        return f"--seed {args.seed}: expected an integer >= 0"
+    if not 0 < args.port < 65536:
+        return f"--port {args.port}: not a port"
+    try:
+        validate_namespace(args.namespace)
+    except SchemaError as err:
+        return f"--namespace: {err}"
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        return f"--out {args.out}: exists and is not a folder"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
+    problem = _argument_problem(args)
+    if problem is not None:
+        print(f"insetnav up: {problem}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         scenario = _load(args)
-        for robot in scenario.robots:
-            agent_params(scenario, robot)
-    except (ScenarioError, InvalidParamsError, ValueError) as err:
+    except (ScenarioError, ValueError) as err:
         print(f"insetnav up: {err}", file=sys.stderr)
         return EXIT_USAGE
-    if not 0 < args.port < 65536:
-        print(f"insetnav up: --port {args.port}: not a port", file=sys.stderr)
-        return EXIT_USAGE
+    for robot in scenario.robots:
+        try:
+            agent_params(scenario, robot)
+        except InvalidParamsError as err:
+            print(f"insetnav up: scenario {scenario.name!r}, [agent] of robot {robot.id}: "
+                  f"{err}", file=sys.stderr)
+            return EXIT_USAGE
     out_dir = args.out or Path("runs") / f"{scenario.name}-{datetime.now():%Y%m%d-%H%M%S}"
     # Lockstep may run slower than real time when the machine is loaded; allow for it.
     wall_timeout = scenario.duration_s * (6.0 if scenario.lockstep else 1.5) + 60.0

@@ -3,23 +3,34 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
 from schemas.bus import Inbox, open_bus
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
 from schemas.keys import KeySpace, validate_id
-from schemas.messages import AgentStatus, EStop, Goal
+from schemas.messages import WORLD_LIMIT_M, AgentStatus, EStop, Goal
 
 __all__ = ["register"]
 
 #: how long a one-shot latched put stays up so that late joiners can fetch it (s)
 LATCH_HOLD_S = 1.0
+#: longest e-stop reason (EStop.reason)
+_MAX_REASON = 1024
+#: longest ``status --wait`` (s)
+_MAX_WAIT_S = 3600.0
 
 
 def _goal(args: argparse.Namespace) -> int:
     try:
         robot_id = validate_id(args.id)
+        for name in ("x", "y"):
+            if not abs(getattr(args, name)) <= WORLD_LIMIT_M:
+                raise ValueError(f"{name} {getattr(args, name)}: expected a finite coordinate "
+                                 f"within +-{WORLD_LIMIT_M:g} m")
+        if not 0.0 < args.tolerance < math.inf:
+            raise ValueError(f"--tolerance {args.tolerance}: expected a finite number > 0 (m)")
         goal = Goal(stamp=time.time(), x=args.x, y=args.y, tolerance=args.tolerance)
     except ValueError as err:
         print(f"insetnav goal: {err}", file=sys.stderr)
@@ -36,13 +47,15 @@ def _goal(args: argparse.Namespace) -> int:
 def _stop(args: argparse.Namespace) -> int:
     options = options_from_args(args)
     keys = KeySpace(options.namespace)
+    engaged = not args.release
+    reason = args.reason or ("operator stop" if engaged else "released")
     try:
         key = keys.robot_estop(validate_id(args.id)) if args.id else keys.estop()
+        if len(reason) > _MAX_REASON:
+            raise ValueError(f"--reason: {len(reason)} characters, at most {_MAX_REASON}")
     except ValueError as err:
         print(f"insetnav stop: {err}", file=sys.stderr)
         return 2
-    engaged = not args.release
-    reason = args.reason or ("operator stop" if engaged else "released")
     with open_bus(zenoh_config(options), keys) as bus:
         bus.latched_publisher(key, EStop).put(EStop(stamp=time.time(), engaged=engaged,
                                                     reason=reason))
@@ -52,6 +65,10 @@ def _stop(args: argparse.Namespace) -> int:
 
 
 def _status(args: argparse.Namespace) -> int:
+    if not 0.0 <= args.wait <= _MAX_WAIT_S:
+        print(f"insetnav status: --wait {args.wait}: expected 0-{_MAX_WAIT_S:g} s",
+              file=sys.stderr)
+        return 2
     options = options_from_args(args)
     keys = KeySpace(options.namespace)
     with open_bus(zenoh_config(options), keys) as bus:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import threading
 import time
 from collections import Counter
@@ -283,13 +284,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
+    if args.out.is_dir():
+        print(f"insetnav record: --out {args.out} is a folder, not a file", file=sys.stderr)
+        return _EXIT_USAGE
     if args.out.exists() and not args.force:
-        print(f"insetnav record: {args.out} exists (use --force to overwrite)")
+        print(f"insetnav record: --out {args.out} exists (use --force to overwrite)",
+              file=sys.stderr)
         return _EXIT_USAGE
     try:
         _load_world(args.scenario)
     except (ScenarioError, OSError) as err:
-        print(f"insetnav record: {err}")
+        print(f"insetnav record: --scenario: {err}", file=sys.stderr)
+        return _EXIT_USAGE
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        print(f"insetnav record: --out {args.out}: cannot create its folder: {err.strerror}",
+              file=sys.stderr)
         return _EXIT_USAGE
     options = options_from_args(args)
     stop = threading.Event()
@@ -298,7 +309,7 @@ def run(args: argparse.Namespace) -> int:
         counts = record(zenoh_config(options), KeySpace(options.namespace), args.out, stop,
                         scenario_file=args.scenario, overwrite=args.force)
     except zenoh.ZError as err:
-        print(f"insetnav record: {err}")
+        print(f"insetnav record: {err}", file=sys.stderr)
         return 1
     _log.info("wrote %s: %d messages on %d topics", args.out, sum(counts.values()), len(counts))
     return 0

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -236,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         written = report_run(args.run, args.out)
     except (ReportError, ScenarioError) as err:
-        print(f"insetnav report: {err}")
+        print(f"insetnav report: {err}", file=sys.stderr)
         return _EXIT_USAGE
     recorded = json.loads(written[0].read_text())
     runtime_file = written[0].with_name("metrics.json")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import threading
 import time
 from collections import Counter
@@ -271,18 +272,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
+    ros_config = None
     try:
         settings = _settings(args)
+        if args.ros_connect:
+            ros_config = zenoh.Config()
+            ros_config.insert_json5("mode", '"client"')
+            try:
+                ros_config.insert_json5("connect/endpoints", json.dumps([args.ros_connect]))
+            except zenoh.ZError:
+                raise Ros2BridgeError(f"--ros-connect {args.ros_connect!r}: expected an "
+                                      "endpoint like tcp/127.0.0.1:7447") from None
+            ros_config.insert_json5("scouting/multicast/enabled", "false")
     except (Ros2BridgeError, ValueError) as err:
-        print(f"insetnav ros2-bridge: {err}")
+        print(f"insetnav ros2-bridge: {err}", file=sys.stderr)
         return 2
     options = options_from_args(args)
-    ros_config = None
-    if args.ros_connect:
-        ros_config = zenoh.Config()
-        ros_config.insert_json5("mode", '"client"')
-        ros_config.insert_json5("connect/endpoints", json.dumps([args.ros_connect]))
-        ros_config.insert_json5("scouting/multicast/enabled", "false")
     stop = threading.Event()
     stop_on_signals(stop)
     return main(zenoh_config(options), ros_config, KeySpace(options.namespace), settings, stop)

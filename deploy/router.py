@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import threading
+from pathlib import Path
 
 import zenoh
 
@@ -28,6 +30,11 @@ def router_config(listen: str, *, adminspace: bool = True) -> zenoh.Config:
     return config
 
 
+def _message(err: zenoh.ZError) -> str:
+    """A zenoh error on one line, without its Rust source locations."""
+    return " ".join(re.sub(r" at /\S+\.rs:\d+\.?", "", str(err)).split())
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("router", help="run a zenoh router (lab: with a config file)")
     parser.add_argument("--listen", default="tcp/127.0.0.1:7447",
@@ -37,12 +44,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _endpoint_problem(endpoint: str) -> str | None:
+    """Why ``--listen`` cannot be listened on (None: it looks like ``proto/host:port``)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if not proto or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return "expected PROTOCOL/HOST:PORT with a port of 1-65535, e.g. tcp/127.0.0.1:7447"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.config:
+        if not Path(args.config).is_file():
+            print(f"insetnav router: --config {args.config}: no such file", file=sys.stderr)
+            return 2
+        where = f"--config {args.config}"
+    else:
+        problem = _endpoint_problem(args.listen)
+        if problem is not None:
+            print(f"insetnav router: --listen {args.listen}: {problem}", file=sys.stderr)
+            return 2
+        where = f"--listen {args.listen}"
     try:
         config = (zenoh.Config.from_file(args.config) if args.config
                   else router_config(args.listen))
     except zenoh.ZError as err:
-        print(f"insetnav router: {err}", file=sys.stderr)
+        print(f"insetnav router: {where}: {_message(err)}", file=sys.stderr)
         return 2
     stop = threading.Event()
     stop_on_signals(stop)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import threading
 from pathlib import Path
 from typing import Final
@@ -72,13 +73,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
     if not 0 < args.port < 65536:
-        print(f"insetnav viz: --port {args.port}: not a port")
+        print(f"insetnav viz: --port {args.port}: not a port", file=sys.stderr)
         return _EXIT_USAGE
     if args.scenario is not None:
         try:
             load_scenario(args.scenario)
         except ScenarioError as err:
-            print(f"insetnav viz: {err}")
+            print(f"insetnav viz: {err}", file=sys.stderr)
             return _EXIT_USAGE
     options = options_from_args(args)
     stop = threading.Event()
@@ -87,6 +88,6 @@ def run(args: argparse.Namespace) -> int:
         serve(zenoh_config(options), KeySpace(options.namespace), args.port, stop,
               scenario_file=args.scenario)
     except (zenoh.ZError, VizError) as err:
-        print(f"insetnav viz: {err}")
+        print(f"insetnav viz: {err}", file=sys.stderr)
         return 1
     return 0

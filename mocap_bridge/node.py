@@ -195,10 +195,14 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
     try:
         mapping = parse_mapping(args.map) if args.map else None
-        if args.noise_std < 0 or (args.rate is not None and args.rate <= 0):
-            raise MocapError("--noise-std must be >= 0 and --rate > 0")
-        if not args.replay_speed >= 0:
-            raise MocapError("--replay-speed must be >= 0")
+        if not 0.0 <= args.noise_std < float("inf"):
+            raise MocapError(f"--noise-std {args.noise_std}: must be a finite number >= 0 (m)")
+        if args.rate is not None and not 0.0 < args.rate < float("inf"):
+            raise MocapError(f"--rate {args.rate}: must be a finite number > 0 (Hz)")
+        if not 0.0 <= args.replay_speed < float("inf"):
+            raise MocapError(f"--replay-speed {args.replay_speed}: must be a finite number >= 0")
+        if args.seed < 0:
+            raise MocapError(f"--seed {args.seed}: must be >= 0")
         parse_source_spec(args.source)
     except MocapError as err:
         print(f"insetnav mocap: {err}", file=sys.stderr)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import threading
 import time
 from collections import Counter
@@ -403,7 +404,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(args.scenario)
     except (ScenarioError, OSError) as err:
-        print(f"insetnav sim: {err}")
+        print(f"insetnav sim: {err}", file=sys.stderr)
+        return 2
+    if not 0.0 < args.start_timeout < float("inf"):
+        print(f"insetnav sim: --start-timeout {args.start_timeout}: expected a number > 0 (s)",
+              file=sys.stderr)
         return 2
     lockstep = scenario.lockstep if args.lockstep is None else args.lockstep
     options = options_from_args(args)
