@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+import zenoh
 from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_typestore
 
@@ -37,7 +38,7 @@ from schemas.messages import (
     WorldState,
 )
 
-from .conftest import free_port
+from .conftest import client_config, free_port
 from .fuzz_payloads import draw, extreme, garbage, rejection_lines
 
 pytestmark = pytest.mark.integration
@@ -245,3 +246,59 @@ def test_a_person_ignores_a_clock_that_goes_back(tmp_path, router, children):
     seen = [item.msg for item in cmds.drain() if isinstance(item.msg, Twist2D)]
     assert seen and all((c.v, c.omega) == (0.3, 0.5) for c in seen)
     bus.close()
+
+
+@pytest.mark.xfail(strict=True, reason="deploy/ros2_bridge.py CommandGate forwards any decoded "
+                   "Twist2D to the motors: an absurd speed (1e300 m/s) should be dropped like "
+                   "sim_world drops one beyond 10x the limits, not left to the base to clip")
+def test_ros2_bridge_drops_an_absurd_command(router, children):
+    endpoint, session = router
+    keys = KeySpace("fuzzros2")
+    children.start("bridge", "ros2-bridge", "--robot", "r1", "--ros-namespace", "tb3_abs",
+                   "--connect", endpoint, "--namespace", keys.ns)
+    bus = Bus(session, keys)
+    _wait_alive(bus, keys.alive("ros2-bridge", "r1"), children, "bridge")
+    motors: list[tuple[float, float]] = []
+    ros_cmd = session.declare_subscriber(
+        "tb3_abs/cmd_vel", lambda s: motors.append(_ros_twist(s.payload.to_bytes())))
+    for _ in range(5):
+        session.put(keys.robot_cmd_vel("r1"), encode(Twist2D(stamp=1.0, v=1e300, omega=0.0)))
+        time.sleep(0.05)
+    time.sleep(0.3)
+    ros_cmd.undeclare()
+    assert motors and all(abs(v) <= 10.0 for v, _ in motors), motors[-3:]
+    bus.close()
+
+
+def test_the_launcher_survives_bad_state_events_status_and_plans(tmp_path, children):
+    """``insetnav up`` reads NS/sim/state, NS/sim/events, NS/robot/*/status and plans: garbage
+    there must not end or crash the run; it finishes and writes its metrics as usual."""
+    port, ns = free_port(), "fuzzup"
+    out = tmp_path / "run"
+    children.start("up", "up", "--agents", "1", "--headless", "--no-record", "--timeout", "6",
+                   "--port", str(port), "--namespace", ns, "--out", str(out))
+    keys = KeySpace(ns)
+    deadline = time.monotonic() + 60
+    while True:  # the launcher opens its router once it has checked the scenario
+        try:
+            client = zenoh.open(client_config(f"tcp/127.0.0.1:{port}"))
+            break
+        except zenoh.ZError:
+            assert time.monotonic() < deadline, children.log("up")
+            time.sleep(0.3)
+    with client:
+        bus = Bus(client, keys)
+        while not bus.alive(keys.alive("sim", "world"), timeout_s=0.5):
+            assert time.monotonic() < deadline and children.procs["up"].poll() is None, (
+                children.log("up"))
+            time.sleep(0.3)
+        targets = [(keys.sim_state(), STATE), (keys.sim_events(), EVENT),
+                   (keys.robot_status("r1"), STATUS), (keys.robot_plan("r1"), PLAN)]
+        sent = _fuzz(client, targets, 40, 70, with_extremes=False, prime=False)
+        bus.close()
+    code = children.procs["up"].wait(120)
+    log = children.log("up")
+    assert code in (0, 1) and "Traceback" not in log, log
+    assert (out / "metrics.json").exists(), log
+    lines = rejection_lines(log, r"rejected \S+: ")
+    assert lines > 0 and lines * 5 < sent, lines
