@@ -12,6 +12,7 @@ import logging
 import sys
 import threading
 import time
+from collections import Counter
 
 import zenoh
 
@@ -19,6 +20,7 @@ from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace, validate_id
 from schemas.messages import (
+    WORLD_LIMIT_M,
     AgentStatus,
     EStop,
     Goal,
@@ -111,9 +113,25 @@ class LostInput:
             _log.warning("input back (state %s)", state)
 
 
+class RejectionLog:
+    """Logs the runtime's own rejections (the inbox logs decoding's), at most once per reason
+    per interval, with the running count, so a flood of bad input costs a few lines."""
+
+    def __init__(self, interval_s: float = 5.0) -> None:
+        self._log = RateLimitedLog(_log, interval_s)
+        self._seen: Counter[str] = Counter()
+
+    def update(self, rejected: Counter[str]) -> None:
+        for reason, n in rejected.items():
+            if n > self._seen[reason]:
+                self._seen[reason] = n
+                self._log.warning(reason, f"rejected {reason} ({n} so far)")
+
+
 def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
           cmd_pub, plan_pub, status_pub, skew: ClockSkewWatch) -> None:
     next_status = time.monotonic()
+    rejections = RejectionLog()
     tick = min(0.05, runtime.params.pose_timeout_s / 2)
     lost = LostInput(next_status)
     while not stop.is_set():
@@ -126,6 +144,7 @@ def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
             if item.name == "pose":
                 skew.check(item.msg.stamp, time.time())
             _dispatch(runtime, item.name, item.msg, cmd_pub, plan_pub)
+        rejections.update(runtime.rejected)
         busy = time.monotonic() - started
         if busy > 1.0 / runtime.params.scan_rate_hz:
             _log.warning("handling one batch of input took %.0f ms", busy * 1e3)
@@ -177,6 +196,9 @@ def run(args: argparse.Namespace) -> int:
         params = load_params(args.params) if args.params else NavigatorParams()
         if args.max_clock_skew is not None and not args.max_clock_skew > 0:
             raise ValueError("--max-clock-skew must be a positive number of seconds")
+        if args.goal is not None and not all(abs(v) <= WORLD_LIMIT_M for v in args.goal):
+            raise ValueError(f"--goal {args.goal[0]} {args.goal[1]}: expected finite "
+                             f"coordinates within +-{WORLD_LIMIT_M:g} m")
     except (ValueError, OSError, InvalidParamsError) as err:
         print(f"insetnav agent: {err}", file=sys.stderr)
         return 2
