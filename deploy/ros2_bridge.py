@@ -51,6 +51,10 @@ __all__ = ["BridgeSettings", "CommandGate", "main", "register", "ros_keys", "run
 _log = logging.getLogger("insetnav.ros2_bridge")
 
 
+#: a command beyond this many times the limits is dropped, not clipped
+ABSURD = 10.0
+
+
 @dataclass(frozen=True)
 class BridgeSettings:
     robot_id: str
@@ -63,9 +67,13 @@ class BridgeSettings:
     mount: Mount = field(default_factory=Mount)
     cmd_timeout_s: float = 0.5
     hold_rate_hz: float = 10.0
+    v_max: float = 0.22  #: m/s, TurtleBot3 Burger
+    w_max: float = 2.84  #: rad/s
 
     def __post_init__(self) -> None:
         validate_id(self.robot_id)
+        if not (0 < self.v_max < 100 and 0 < self.w_max < 1000):
+            raise Ros2BridgeError("--v-max and --w-max must be > 0")
         if self.key_format not in ("bridge", "rmw_zenoh"):
             raise Ros2BridgeError(f"--keys {self.key_format!r}: bridge or rmw_zenoh")
         parts = [p for p in self.ros_namespace.split("/") if p]
@@ -97,7 +105,9 @@ class CommandGate:
     then every ``1 / hold_rate`` s.
     """
 
-    def __init__(self, cmd_timeout_s: float, hold_rate_hz: float) -> None:
+    def __init__(self, cmd_timeout_s: float, hold_rate_hz: float, v_max: float = 0.22,
+                 w_max: float = 2.84) -> None:
+        self._v_max, self._w_max = v_max, w_max
         self._timeout = cmd_timeout_s
         self._hold = 1.0 / hold_rate_hz
         self._engaged: dict[str, bool] = {}
@@ -116,8 +126,17 @@ class CommandGate:
         if self.estopped and not was:
             self._last_zero = float("-inf")  # stop now, not at the next hold tick
 
-    def command(self, msg: Twist2D, now: float) -> None:
-        self._cmd, self._cmd_at, self._pending = msg, now, True
+    def command(self, msg: Twist2D, now: float) -> bool:
+        """Take a command, clipped to the robot's limits; one beyond ten times them is a
+        corrupt or hostile message, not a fast robot: dropped (False), the robot stops at
+        the command timeout."""
+        if abs(msg.v) > ABSURD * self._v_max or abs(msg.omega) > ABSURD * self._w_max:
+            return False
+        v = min(max(msg.v, -self._v_max), self._v_max)
+        omega = min(max(msg.omega, -self._w_max), self._w_max)
+        self._cmd = Twist2D(stamp=msg.stamp, v=v, omega=omega, answers_stamp=msg.answers_stamp)
+        self._cmd_at, self._pending = now, True
+        return True
 
     def due(self, now: float, clock_stamp: float) -> tuple[float, float, float] | None:
         fresh = self._cmd is not None and now - self._cmd_at <= self._timeout
@@ -198,7 +217,8 @@ def _loop(settings: BridgeSettings, inbox: Inbox, raw_scan: _NewestBytes,
           decode: Callable[[bytes], LaserScan], encode: Callable[[float, float, float], bytes],
           scan_pub: TypedPublisher[LaserScan], ros_pub: zenoh.Publisher,
           stop: threading.Event, wall_clock: Callable[[], float]) -> None:
-    gate = CommandGate(settings.cmd_timeout_s, settings.hold_rate_hz)
+    gate = CommandGate(settings.cmd_timeout_s, settings.hold_rate_hz, settings.v_max,
+                       settings.w_max)
     rejected: Counter[str] = Counter()
     warn = RateLimitedLog(_log)
     rmw = settings.key_format == "rmw_zenoh"
@@ -213,8 +233,10 @@ def _loop(settings: BridgeSettings, inbox: Inbox, raw_scan: _NewestBytes,
                 gate.estop(item.name, item.msg)
                 _log.warning("e-stop %s on %s", "engaged" if item.msg.engaged else "released",
                              item.key)
-            elif isinstance(item.msg, Twist2D):
-                gate.command(item.msg, now)
+            elif isinstance(item.msg, Twist2D) and not gate.command(item.msg, now):
+                rejected["cmd_vel/absurd"] += 1
+                warn.warning("cmd_vel/absurd", f"dropped a command beyond {ABSURD:g}x the "
+                             f"limits ({sum(rejected.values())} rejects so far)")
         raw = raw_scan.take()
         if raw is not None:
             try:
@@ -238,7 +260,8 @@ def _settings(args: argparse.Namespace) -> BridgeSettings:
         robot_id=args.robot, ros_namespace=args.ros_namespace, key_format=args.keys,
         distro=args.distro, stamped=args.stamped, domain=args.domain,
         limits=SensorLimits(args.range_min, args.range_max), mount=Mount(*args.mount),
-        cmd_timeout_s=args.cmd_timeout, hold_rate_hz=args.hold_rate)
+        cmd_timeout_s=args.cmd_timeout, hold_rate_hz=args.hold_rate, v_max=args.v_max,
+        w_max=args.w_max)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -258,6 +281,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--mount", nargs=3, type=float, default=[-0.032, 0.0, 0.0],
                         metavar=("X", "Y", "YAW"),
                         help="LiDAR pose in the base frame (m, m, rad; TB3 Burger default)")
+    parser.add_argument("--v-max", type=float, default=0.22,
+                        help="speed limit sent to the motors (m/s; TB3 Burger default)")
+    parser.add_argument("--w-max", type=float, default=2.84,
+                        help="turn-rate limit sent to the motors (rad/s)")
     parser.add_argument("--cmd-timeout", type=float, default=0.5,
                         help="stop the robot when the last command is older (s)")
     parser.add_argument("--hold-rate", type=float, default=10.0,

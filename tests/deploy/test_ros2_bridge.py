@@ -260,8 +260,19 @@ def test_gate_sends_zero_while_estopped_whatever_the_agent_says():
     gate.command(cmd(0.2), now=0.15)
     assert gate.due(0.15, 1.15) is None
     gate.estop("estop_all", EStop(stamp=0.0, engaged=False))
-    gate.command(cmd(0.3), now=0.2)
-    assert gate.due(0.2, 1.2) == (0.3, 0.1, 5.0)
+    gate.command(cmd(0.21), now=0.2)
+    assert gate.due(0.2, 1.2) == (0.21, 0.1, 5.0)
+
+
+def test_gate_clips_to_the_limits_and_drops_absurd_commands():
+    gate = CommandGate(cmd_timeout_s=0.5, hold_rate_hz=10.0, v_max=0.22, w_max=2.84)
+    assert gate.command(cmd(0.3), now=0.0)
+    assert gate.due(0.0, 1.0) == (0.22, 0.1, 5.0)  # clipped, not refused
+    assert gate.command(cmd(-1.0), now=0.01)
+    assert gate.due(0.01, 1.01) == (-0.22, 0.1, 5.0)
+    assert not gate.command(cmd(2.3), now=0.02)  # beyond 10x: dropped
+    assert gate.due(0.02, 1.02) is None
+    assert gate.due(0.52, 1.52) == (0.0, 0.0, 1.52)  # and the robot stops at the timeout
 
 
 def test_ros_keys_for_both_formats():

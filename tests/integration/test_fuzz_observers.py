@@ -234,9 +234,6 @@ def test_a_person_ignores_bad_state_clock_and_events(tmp_path, router, children)
     bus.close()
 
 
-@pytest.mark.xfail(strict=True, reason="sim_world/human_node.py takes any decoded Clock as the "
-                   "sim time: a stamp in the past stops the script (it should refuse a clock "
-                   "that goes back or leaps ahead, as the agent's pose buffer does)")
 def test_a_person_ignores_a_clock_that_goes_back(tmp_path, router, children):
     _, session = router
     bus, cmds = _walking_person(tmp_path, router, children, "fuzzclock")
@@ -248,9 +245,6 @@ def test_a_person_ignores_a_clock_that_goes_back(tmp_path, router, children):
     bus.close()
 
 
-@pytest.mark.xfail(strict=True, reason="deploy/ros2_bridge.py CommandGate forwards any decoded "
-                   "Twist2D to the motors: an absurd speed (1e300 m/s) should be dropped like "
-                   "sim_world drops one beyond 10x the limits, not left to the base to clip")
 def test_ros2_bridge_drops_an_absurd_command(router, children):
     endpoint, session = router
     keys = KeySpace("fuzzros2")
