@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
 
 from schemas.bus import Inbox, open_bus
-from schemas.connect import add_connect_args, options_from_args, zenoh_config
+from schemas.connect import ConnectOptions, add_connect_args, options_from_args, zenoh_config
 from schemas.keys import KeySpace, validate_id
 from schemas.messages import WORLD_LIMIT_M, AgentStatus, EStop, Goal
 
@@ -16,6 +17,8 @@ __all__ = ["register"]
 
 #: how long a one-shot latched put stays up so that late joiners can fetch it (s)
 LATCH_HOLD_S = 1.0
+#: s: goal, stop and status give up on an unreachable router after this
+ONE_SHOT_CONNECT_S = 10.0
 #: longest e-stop reason (EStop.reason)
 _MAX_REASON = 1024
 #: longest ``status --wait`` (s)
@@ -35,7 +38,7 @@ def _goal(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"insetnav goal: {err}", file=sys.stderr)
         return 2
-    options = options_from_args(args)
+    options = _one_shot(options_from_args(args))
     keys = KeySpace(options.namespace)
     with open_bus(zenoh_config(options), keys) as bus:
         bus.latched_publisher(keys.robot_goal(robot_id), Goal).put(goal)
@@ -44,8 +47,17 @@ def _goal(args: argparse.Namespace) -> int:
     return 0
 
 
+def _one_shot(options: ConnectOptions) -> ConnectOptions:
+    """A command that runs once gives up on an unreachable router (exit 1, a message)
+    after ONE_SHOT_CONNECT_S unless --connect-timeout says otherwise: an operator must
+    learn that a goal or an e-stop did not go out, not wait for ever."""
+    if options.connect_timeout_s is not None:
+        return options
+    return dataclasses.replace(options, connect_timeout_s=ONE_SHOT_CONNECT_S)
+
+
 def _stop(args: argparse.Namespace) -> int:
-    options = options_from_args(args)
+    options = _one_shot(options_from_args(args))
     keys = KeySpace(options.namespace)
     engaged = not args.release
     reason = args.reason or ("operator stop" if engaged else "released")
@@ -69,7 +81,7 @@ def _status(args: argparse.Namespace) -> int:
         print(f"insetnav status: --wait {args.wait}: expected 0-{_MAX_WAIT_S:g} s",
               file=sys.stderr)
         return 2
-    options = options_from_args(args)
+    options = _one_shot(options_from_args(args))
     keys = KeySpace(options.namespace)
     with open_bus(zenoh_config(options), keys) as bus:
         inbox = Inbox()
