@@ -45,6 +45,7 @@ def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorP
     """Run the agent of ``robot_id`` until ``stop`` is set (or SIGINT/SIGTERM)."""
     stop = stop or threading.Event()
     runtime = AgentRuntime(robot_id, params, time.monotonic, goal=goal)
+    _log.info("agent %s connecting (waits for the router)", robot_id)
     with open_bus(config, keys) as bus:
         inbox = Inbox()
         bus.subscribe(inbox, keys.robot_scan(robot_id), LaserScan, "scan")

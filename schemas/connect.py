@@ -32,6 +32,7 @@ __all__ = [
     "DEFAULT_NAMESPACE",
     "PARENT_PID_ENV",
     "RETRY",
+    "STUCK_EXIT_S",
     "ConnectOptions",
     "add_connect_args",
     "options_from_args",

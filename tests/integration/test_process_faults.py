@@ -2,7 +2,8 @@
 
 An agent killed with SIGKILL and restarted, the router killed and restarted on the same
 port, sim_world killed, and people joining and leaving twenty times: the robots stop (by
-the sim's command timeout) or hold, every process comes back, the run completes. Bounds
+the sim's command timeout) or hold, every process comes back, the run completes. A
+process started before its router waits for it, and a signal still ends it. Bounds
 are derived from the scenario's ``[sim]`` table and the agent's parameters, with slack
 for a loaded two-core machine; each test prints what it measured.
 """
@@ -19,6 +20,7 @@ import zenoh
 
 from agent.params import NavigatorParams
 from schemas.bus import Bus
+from schemas.connect import RETRY, STUCK_EXIT_S
 from schemas.keys import KeySpace
 from schemas.messages import Twist2D
 from schemas.scenario import Scenario, load_scenario
@@ -282,3 +284,37 @@ def test_twenty_people_join_and_leave_during_a_run_without_leaking_bodies(
           f"{max(join_s):.1f} s after start, gone {min(leave_s):.2f}-{max(leave_s):.2f} s "
           f"after the kill; at most {most} bodies; makespan {metrics['makespan_s']} s, "
           f"{metrics['n_collisions']} collisions")
+
+
+def test_a_process_started_before_its_router_waits_for_it_and_a_signal_still_ends_it(
+        tmp_path, children):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    common = ["--connect", endpoint, "--namespace", "pf5", "--goal", "1", "0"]
+    early = children.start("early", "agent", "--id", "r1", *common)
+    stuck = children.start("stuck", "agent", "--id", "r2", *common)
+    deadline = time.monotonic() + STARTUP_S
+    while time.monotonic() < deadline and not all(
+            "connecting" in children.log(n) for n in ("early", "stuck")):
+        time.sleep(0.05)
+    time.sleep(0.5)  # both are inside zenoh.open, with no router anywhere
+    assert early.poll() is None and stuck.poll() is None, children.log("early")
+    signalled = time.monotonic()
+    stuck.send_signal(signal.SIGTERM)
+    stuck.wait(STUCK_EXIT_S + 5)
+    ended = time.monotonic() - signalled
+    assert stuck.returncode == 128 + signal.SIGTERM, children.log("stuck")
+    assert "while waiting for the zenoh router" in children.log("stuck")
+    router = children.start("router", "router", "--listen", endpoint)
+    wait_listening(port, router)
+    up = time.monotonic()
+    deadline = up + STARTUP_S
+    while "agent r1 up" not in children.log("early") and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert "agent r1 up" in children.log("early"), children.log("early")
+    connected = time.monotonic() - up
+    # the retry period caps how long a waiting client lags behind its router
+    assert connected <= RETRY["period_max_ms"] / 1e3 + 2.0, connected
+    print(f"\nSIGTERM ended a process waiting for its router in {ended:.2f} s "
+          f"(bound {STUCK_EXIT_S} s + slack); a waiting agent connected {connected:.2f} s "
+          f"after the router listened")
