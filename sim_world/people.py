@@ -6,12 +6,19 @@ spot near the edge); the token going away (quit or killed) removes it. An id alr
 used by a body or a live agent is refused (SimEvent ``left`` with a ``refused:``
 detail), never added twice. Zenoh's liveliness callback only records events; the sim's
 loop acts on them through :meth:`People.sync`.
+
+A sim that loses its router sees every token go at once: that says nothing about the
+people, so their bodies stay (standing, by the command timeout) and a leave seen without
+a router, or within :data:`RECONNECT_GRACE_S` of getting it back, is decided only once the
+people had that long to reconnect too; a token back in time is the same person, in place.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
+import time
 from collections import deque
 
 import numpy as np
@@ -28,9 +35,13 @@ from .errors import SimError
 from .teleop import DEFAULT_HUMAN_RADIUS_M, read_spawn_request, spawn_key
 from .world import BodySpec, World
 
-__all__ = ["Liveness", "People"]
+__all__ = ["RECONNECT_GRACE_S", "Liveness", "People"]
 
 _log = logging.getLogger("insetnav.sim")
+
+#: s a person's process has, after the sim's router is back, to be seen again (clients
+#: retry every 1 s at most, see schemas.connect.RETRY)
+RECONNECT_GRACE_S = 3.0
 
 
 class Liveness:
@@ -82,19 +93,50 @@ class People:
         self._slots: dict[str, HumanConfig] = {h.id: h for h in scenario.humans
                                                if h.mode == "teleop"}
         self._spawn_rng = np.random.default_rng([scenario.seed, 7])  # joins don't shift noise
+        # when the sim's link to a router came (back); -inf: opened linked, never lost
+        self._linked_since: float | None = -math.inf
+        self._unsure: set[str] = set()  # left while the sim had no router: decide later
 
     def sync(self) -> None:
         """Act on the joins and leaves seen since the last call (from the sim's loop)."""
-        for human_id, alive in self.live.take_human_events():
-            if alive:
+        events = self.live.take_human_events()
+        if not events and not self._unsure:
+            return
+        settled = self._settled()  # asked only when it matters: it is a zenoh call
+        for human_id, alive in events:
+            if alive and human_id in self._unsure:
+                self._unsure.discard(human_id)
+                _log.info("human %s is back after a lost connection", human_id)
+            elif alive:
                 self._join(human_id)
-            elif human_id in self.joined and not self.bus.alive(
-                    self.keys.alive("human", human_id)):
-                # the check covers a refused duplicate's token going while the first stays
-                self.world.remove_body(human_id)
-                self.joined.discard(human_id)
-                _log.info("human %s left", human_id)
-                self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id))
+            elif human_id in self.joined and not settled:
+                self._unsure.add(human_id)
+            elif human_id in self.joined:
+                self._leave_if_gone(human_id)
+        if self._unsure and settled:
+            for human_id in sorted(self._unsure):
+                self._leave_if_gone(human_id)
+            self._unsure.clear()
+
+    def _settled(self) -> bool:
+        """Linked to a router (or peers) since at least the reconnect grace."""
+        info = self.bus.session.info
+        now = time.monotonic()
+        if not (list(info.routers_zid()) or list(info.peers_zid())):
+            self._linked_since = None
+            return False
+        if self._linked_since is None:
+            self._linked_since = now
+        return now - self._linked_since >= RECONNECT_GRACE_S
+
+    def _leave_if_gone(self, human_id: str) -> None:
+        # the check covers a refused duplicate's token going while the first stays
+        if self.bus.alive(self.keys.alive("human", human_id)):
+            return
+        self.world.remove_body(human_id)
+        self.joined.discard(human_id)
+        _log.info("human %s left", human_id)
+        self.event_pub.put(SimEvent(stamp=self.world.t, kind="left", a=human_id))
 
     def _refuse(self, human_id: str, why: str) -> None:
         _log.warning("refused human %s: %s", human_id, why)

@@ -24,6 +24,7 @@ from schemas.connect import RETRY, STUCK_EXIT_S
 from schemas.keys import KeySpace
 from schemas.messages import Twist2D
 from schemas.scenario import Scenario, load_scenario
+from sim_world.people import RECONNECT_GRACE_S
 
 from .conftest import Children, client_config, free_port, read_json
 from .ground_truth import Truth
@@ -147,18 +148,27 @@ def test_the_router_killed_and_restarted_stops_the_robots_and_everyone_reconnect
     wait_listening(port, router)
     path, scenario = _scenario(tmp_path, "kill_router")
     out = tmp_path / "run"
-    _start(children, path, scenario, out, ["--connect", endpoint, "--namespace", "pf2"])
+    common = ["--connect", endpoint, "--namespace", "pf2"]
+    _start(children, path, scenario, out, common)
+    script = tmp_path / "stand.txt"
+    script.write_text("0.0 0.0 0.0\n")
     outage_s = 3.0
     with zenoh.open(client_config(endpoint)) as session:
         bus = Bus(session, KeySpace("pf2"))
         truth = Truth(bus, list(ROBOTS), commands=False)
-        assert truth.until(lambda: truth.moving("r1") and truth.moving("r2"),
-                           STARTUP_S + 15), _logs(children)
+        # two people stand by the wall: h1 stays through the outage, h2 quits during it
+        for hid, x in (("h1", -1.5), ("h2", 1.5)):
+            children.start(hid, "human", "--id", hid, "--spawn", str(x), "1.6", "0",
+                           "--script", str(script), "--wait", "30", *common)
+        assert truth.until(lambda: truth.moving("r1") and truth.moving("r2") and all(
+            truth.event("joined", h) for h in ("h1", "h2")), STARTUP_S + 15), _logs(children)
         truth.during(1.0)
         killed_sim = truth.sim_t()
         children.kill("router")
         killed = time.monotonic()
-        time.sleep(outage_s)
+        time.sleep(0.5)
+        children.kill("h2")
+        time.sleep(outage_s - 0.5)
         again = children.start("router2", "router", "--listen", endpoint)
         wait_listening(port, again)
         back = time.monotonic()
@@ -171,8 +181,16 @@ def test_the_router_killed_and_restarted_stops_the_robots_and_everyone_reconnect
         # every agent reports again through the new router
         assert truth.until(lambda: all(truth.statuses_of(r, after_wall=back) for r in ROBOTS),
                            5)
+        # h2's leave is decided once the people had the grace to come back; h1 stayed
+        assert truth.until(lambda: truth.event("left", "h2") is not None,
+                           RECONNECT_GRACE_S + 10), _logs(children)
+        h2_gone = next(e.wall for e in truth.events if e.msg.kind == "left") - back  # type: ignore[attr-defined]
+        assert truth.until(lambda: "h2" not in truth.bodies(truth.states[-1]), 2)
         metrics = _finished(children, out, 60)
         bus.close()
+    h1 = [e.msg.kind for e in truth.events if e.msg.a == "h1"]  # type: ignore[attr-defined]
+    assert h1 == ["joined"], h1  # neither removed nor re-added: not teleported
+    assert truth.bodies(truth.states[-1])["h1"][:2] == pytest.approx((-1.5, 1.6), abs=0.01)
     # ground truth from the sim's own record: both robots stand from the command timeout
     # after the router died until it was back (the sim kept stepping, with no commands)
     window = (killed_sim + _stop_bound(scenario) + SLACK_S, killed_sim + 0.8 * outage_s)
@@ -184,8 +202,9 @@ def test_the_router_killed_and_restarted_stops_the_robots_and_everyone_reconnect
     print(f"\nrouter kill -9 + restart after {outage_s} s (wall outage "
           f"{back - killed:.2f} s): robots still over sim t in [{window[0]:.2f}, "
           f"{window[1]:.2f}]; states back {states_back:.2f} s and both robots moving "
-          f"{moving_back:.2f} s after the new router listened; makespan "
-          f"{metrics['makespan_s']} s")
+          f"{moving_back:.2f} s after the new router listened; a person who quit during "
+          f"the outage removed {h2_gone:.2f} s after (grace {RECONNECT_GRACE_S} s), one who "
+          f"stayed kept in place; makespan {metrics['makespan_s']} s")
 
 
 def test_killing_sim_world_makes_the_agents_hold_and_report_stale_input(
