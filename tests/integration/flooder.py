@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -24,7 +26,9 @@ import zenoh
 from schemas.codec import encode
 from schemas.messages import LaserScan, Pose2D
 
-__all__ = ["STALE_STAMP", "main", "payloads"]
+__all__ = ["STALE_STAMP", "flood_report", "main", "payloads", "start_flood"]
+
+REPO = Path(__file__).resolve().parents[2]
 
 #: s: the stamp of every stale message (a run's first second; floods come later)
 STALE_STAMP = 0.5
@@ -96,6 +100,29 @@ def main(argv: list[str] | None = None) -> int:
                                                    zip(pubs, counts, strict=True)},
                       "rate_hz": sum(counts) / elapsed}), flush=True)
     return 0
+
+
+def start_flood(clients: Mapping[str, Path], seconds: float,
+                *targets: tuple[str, str, str]) -> subprocess.Popen:
+    """Start a flooder process, (user, key, kind) per target with the client config of
+    each user in ``clients``; return once it is connected and flooding."""
+    args = [sys.executable, "-m", "tests.integration.flooder", "--seconds", str(seconds)]
+    for user, key, kind in targets:
+        args += ["--target", str(clients[user]), key, kind]
+    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    line = proc.stdout.readline() if proc.stdout else ""
+    if line.strip() != "ready":
+        raise RuntimeError(line + (proc.stdout.read() if proc.stdout else ""))
+    return proc
+
+
+def flood_report(proc: subprocess.Popen) -> dict:
+    """The flooder's closing line: puts per key, seconds, rate (raises if it failed)."""
+    out = proc.communicate(timeout=60)[0]
+    if proc.returncode != 0:
+        raise RuntimeError(f"flooder exited with {proc.returncode}: {out}")
+    return json.loads(out.strip().splitlines()[-1])
 
 
 if __name__ == "__main__":

@@ -8,14 +8,20 @@
 from __future__ import annotations
 
 import os
+import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from schemas.bus import Bus, Inbox
-from schemas.messages import AgentStatus, SimEvent, Twist2D, WorldState
+import zenoh
 
-__all__ = ["Seen", "Truth", "cpu_seconds"]
+from schemas.bus import Bus, Inbox
+from schemas.codec import decode
+from schemas.errors import DecodeError
+from schemas.messages import AgentStatus, LaserScan, Pose2D, SimEvent, Twist2D, WorldState
+
+__all__ = ["Seen", "Tally", "Truth", "cpu_seconds"]
 
 
 @dataclass(frozen=True)
@@ -101,6 +107,30 @@ class Truth:
     def commands_of(self, rid: str, after_wall: float = 0.0) -> list[Seen]:
         return [s for s in self.commands
                 if s.wall > after_wall and s.key.endswith(f"/robot/{rid}/cmd_vel")]
+
+
+class Tally:
+    """Samples of one key by kind (garbage, stale, valid), counted in zenoh's callback;
+    stale means stamped ``stale_stamp`` (what the flooder sends)."""
+
+    def __init__(self, model: type[Pose2D] | type[LaserScan], stale_stamp: float) -> None:
+        self.model = model
+        self.stale_stamp = stale_stamp
+        self.counts: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), self.model)
+            kind = "stale" if msg.stamp == self.stale_stamp else "valid"
+        except DecodeError:
+            kind = "garbage"
+        with self._lock:
+            self.counts[kind] += 1
+
+    def snapshot(self) -> Counter[str]:
+        with self._lock:
+            return Counter(self.counts)
 
 
 def cpu_seconds(pid: int) -> float:

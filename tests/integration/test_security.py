@@ -13,12 +13,9 @@ but the robot's agent and the operator reading its scan and pose; and floods.
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
-import threading
 import time
-from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -29,13 +26,12 @@ import zenoh.ext
 from deploy.lab_config import DEFAULT_LIMITS
 from schemas.bus import Bus
 from schemas.codec import decode, encode
-from schemas.errors import DecodeError
 from schemas.keys import KeySpace
 from schemas.messages import EStop, LaserScan, Pose2D, Twist2D
 
 from .conftest import REPO, Children, read_json
-from .flooder import STALE_STAMP
-from .ground_truth import Truth, cpu_seconds
+from .flooder import STALE_STAMP, flood_report, start_flood
+from .ground_truth import Tally, Truth, cpu_seconds
 from .lab_fixture import Collect, Lab, running_lab, settle
 
 pytestmark = pytest.mark.integration
@@ -213,59 +209,19 @@ def test_no_role_but_a_robots_agent_and_the_operator_reads_its_scan_or_pose(lab:
     assert set(got["tb3_1"].keys) == {KEYS.robot_scan("tb3_1"), KEYS.robot_pose("tb3_1")}
 
 
-class Tally:
-    """Samples of one key by kind (garbage, stale, valid), counted in zenoh's callback."""
-
-    def __init__(self, model: type[Pose2D] | type[LaserScan]) -> None:
-        self.model = model
-        self.counts: Counter[str] = Counter()
-        self._lock = threading.Lock()
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode(sample.payload.to_bytes(), self.model)
-            kind = "stale" if msg.stamp == STALE_STAMP else "valid"
-        except DecodeError:
-            kind = "garbage"
-        with self._lock:
-            self.counts[kind] += 1
-
-    def snapshot(self) -> Counter[str]:
-        with self._lock:
-            return Counter(self.counts)
-
-
-def _flood(lab: Lab, seconds: float, *targets: tuple[str, str, str]) -> subprocess.Popen:
-    """Start a flooder process and return once it is connected and flooding."""
-    args = [sys.executable, "-m", "tests.integration.flooder", "--seconds", str(seconds)]
-    for user, key, kind in targets:
-        args += ["--target", str(lab.clients[user]), key, kind]
-    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    line = proc.stdout.readline() if proc.stdout else ""
-    assert line.strip() == "ready", line + (proc.stdout.read() if proc.stdout else "")
-    return proc
-
-
-def _flood_report(proc: subprocess.Popen) -> dict:
-    out = proc.communicate(timeout=60)[0]
-    assert proc.returncode == 0, out
-    return json.loads(out.strip().splitlines()[-1])
-
-
 def test_the_router_caps_a_flood_of_a_robots_scan_and_pose(lab: Lab):
     seconds = 3.0
-    scan, pose = Tally(LaserScan), Tally(Pose2D)
+    scan, pose = Tally(LaserScan, STALE_STAMP), Tally(Pose2D, STALE_STAMP)
     state_count = Collect()
     with zenoh.open(lab.config("tb3_1")) as robot, zenoh.open(lab.config("operator")) as op:
         subs = [robot.declare_subscriber(KEYS.robot_scan("tb3_1"), scan),
                 robot.declare_subscriber(KEYS.robot_pose("tb3_1"), pose),
                 op.declare_subscriber(KEYS.sim_state(), state_count)]
         settle()
-        flood = _flood(lab, seconds, ("sim", KEYS.robot_scan("tb3_1"), "mixed-scan"),
+        flood = start_flood(lab.clients, seconds, ("sim", KEYS.robot_scan("tb3_1"), "mixed-scan"),
                        ("mocap", KEYS.robot_pose("tb3_1"), "mixed-pose"),
                        ("sim", KEYS.sim_state(), "garbage"))  # no cap on this key
-        report = _flood_report(flood)
+        report = flood_report(flood)
         time.sleep(0.3)
         # sizes: a payload over the scan size limit is dropped, one under it passes
         with zenoh.open(lab.config("sim")) as sim:
@@ -330,7 +286,8 @@ def test_agents_keep_working_while_a_denied_and_a_compromised_client_flood_their
                     str(lab.clients["sim"]), *common)
         with zenoh.open(lab.config("operator")) as op, zenoh.open(lab.config("tb3_1")) as me:
             truth = Truth(Bus(op, KEYS), ROBOTS)
-            scan, pose = Tally(LaserScan), Tally(Pose2D)  # what reaches a tb3_1 link
+            # what reaches a tb3_1 link, counted like the agent would see it
+            scan, pose = Tally(LaserScan, STALE_STAMP), Tally(Pose2D, STALE_STAMP)
             taps = [me.declare_subscriber(KEYS.robot_scan("tb3_1"), scan),
                     me.declare_subscriber(KEYS.robot_pose("tb3_1"), pose)]
             assert truth.until(lambda: truth.moving("tb3_1") and truth.moving("tb3_2"), 40), \
@@ -346,10 +303,10 @@ def test_agents_keep_working_while_a_denied_and_a_compromised_client_flood_their
                     ("compromised", [("sim", KEYS.robot_scan("tb3_1"), "mixed-scan"),
                                      ("mocap", KEYS.robot_pose("tb3_1"), "mixed-pose")])):
                 before = (scan.snapshot(), pose.snapshot(), cpu_seconds(agent_pid))
-                flood = _flood(lab, flood_s, *targets)
+                flood = start_flood(lab.clients, flood_s, *targets)
                 started = time.monotonic()
                 truth.until(lambda f=flood: f.poll() is not None, flood_s + 30)
-                report = _flood_report(flood)
+                report = flood_report(flood)
                 wall = time.monotonic() - started
                 phases[name] = {
                     "report": report, "start": started, "end": started + wall,
