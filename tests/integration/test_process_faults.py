@@ -2,7 +2,8 @@
 
 An agent killed with SIGKILL and restarted, the router killed and restarted on the same
 port, sim_world killed, and people joining and leaving twenty times: the robots stop (by
-the sim's command timeout) or hold, every process comes back, the run completes. Bounds
+the sim's command timeout) or hold, every process comes back, the run completes. A
+process started before its router waits for it, and a signal still ends it. Bounds
 are derived from the scenario's ``[sim]`` table and the agent's parameters, with slack
 for a loaded two-core machine; each test prints what it measured.
 """
@@ -19,9 +20,11 @@ import zenoh
 
 from agent.params import NavigatorParams
 from schemas.bus import Bus
+from schemas.connect import RETRY, STUCK_EXIT_S
 from schemas.keys import KeySpace
 from schemas.messages import Twist2D
 from schemas.scenario import Scenario, load_scenario
+from sim_world.people import RECONNECT_GRACE_S
 
 from .conftest import Children, client_config, free_port, read_json
 from .ground_truth import Truth
@@ -145,18 +148,27 @@ def test_the_router_killed_and_restarted_stops_the_robots_and_everyone_reconnect
     wait_listening(port, router)
     path, scenario = _scenario(tmp_path, "kill_router")
     out = tmp_path / "run"
-    _start(children, path, scenario, out, ["--connect", endpoint, "--namespace", "pf2"])
+    common = ["--connect", endpoint, "--namespace", "pf2"]
+    _start(children, path, scenario, out, common)
+    script = tmp_path / "stand.txt"
+    script.write_text("0.0 0.0 0.0\n")
     outage_s = 3.0
     with zenoh.open(client_config(endpoint)) as session:
         bus = Bus(session, KeySpace("pf2"))
         truth = Truth(bus, list(ROBOTS), commands=False)
-        assert truth.until(lambda: truth.moving("r1") and truth.moving("r2"),
-                           STARTUP_S + 15), _logs(children)
+        # two people stand by the wall: h1 stays through the outage, h2 quits during it
+        for hid, x in (("h1", -1.5), ("h2", 1.5)):
+            children.start(hid, "human", "--id", hid, "--spawn", str(x), "1.6", "0",
+                           "--script", str(script), "--wait", "30", *common)
+        assert truth.until(lambda: truth.moving("r1") and truth.moving("r2") and all(
+            truth.event("joined", h) for h in ("h1", "h2")), STARTUP_S + 15), _logs(children)
         truth.during(1.0)
         killed_sim = truth.sim_t()
         children.kill("router")
         killed = time.monotonic()
-        time.sleep(outage_s)
+        time.sleep(0.5)
+        children.kill("h2")
+        time.sleep(outage_s - 0.5)
         again = children.start("router2", "router", "--listen", endpoint)
         wait_listening(port, again)
         back = time.monotonic()
@@ -169,8 +181,16 @@ def test_the_router_killed_and_restarted_stops_the_robots_and_everyone_reconnect
         # every agent reports again through the new router
         assert truth.until(lambda: all(truth.statuses_of(r, after_wall=back) for r in ROBOTS),
                            5)
+        # h2's leave is decided once the people had the grace to come back; h1 stayed
+        assert truth.until(lambda: truth.event("left", "h2") is not None,
+                           RECONNECT_GRACE_S + 10), _logs(children)
+        h2_gone = next(e.wall for e in truth.events if e.msg.kind == "left") - back  # type: ignore[attr-defined]
+        assert truth.until(lambda: "h2" not in truth.bodies(truth.states[-1]), 2)
         metrics = _finished(children, out, 60)
         bus.close()
+    h1 = [e.msg.kind for e in truth.events if e.msg.a == "h1"]  # type: ignore[attr-defined]
+    assert h1 == ["joined"], h1  # neither removed nor re-added: not teleported
+    assert truth.bodies(truth.states[-1])["h1"][:2] == pytest.approx((-1.5, 1.6), abs=0.01)
     # ground truth from the sim's own record: both robots stand from the command timeout
     # after the router died until it was back (the sim kept stepping, with no commands)
     window = (killed_sim + _stop_bound(scenario) + SLACK_S, killed_sim + 0.8 * outage_s)
@@ -182,8 +202,9 @@ def test_the_router_killed_and_restarted_stops_the_robots_and_everyone_reconnect
     print(f"\nrouter kill -9 + restart after {outage_s} s (wall outage "
           f"{back - killed:.2f} s): robots still over sim t in [{window[0]:.2f}, "
           f"{window[1]:.2f}]; states back {states_back:.2f} s and both robots moving "
-          f"{moving_back:.2f} s after the new router listened; makespan "
-          f"{metrics['makespan_s']} s")
+          f"{moving_back:.2f} s after the new router listened; a person who quit during "
+          f"the outage removed {h2_gone:.2f} s after (grace {RECONNECT_GRACE_S} s), one who "
+          f"stayed kept in place; makespan {metrics['makespan_s']} s")
 
 
 def test_killing_sim_world_makes_the_agents_hold_and_report_stale_input(
@@ -282,3 +303,37 @@ def test_twenty_people_join_and_leave_during_a_run_without_leaking_bodies(
           f"{max(join_s):.1f} s after start, gone {min(leave_s):.2f}-{max(leave_s):.2f} s "
           f"after the kill; at most {most} bodies; makespan {metrics['makespan_s']} s, "
           f"{metrics['n_collisions']} collisions")
+
+
+def test_a_process_started_before_its_router_waits_for_it_and_a_signal_still_ends_it(
+        tmp_path, children):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    common = ["--connect", endpoint, "--namespace", "pf5", "--goal", "1", "0"]
+    early = children.start("early", "agent", "--id", "r1", *common)
+    stuck = children.start("stuck", "agent", "--id", "r2", *common)
+    deadline = time.monotonic() + STARTUP_S
+    while time.monotonic() < deadline and not all(
+            "connecting" in children.log(n) for n in ("early", "stuck")):
+        time.sleep(0.05)
+    time.sleep(0.5)  # both are inside zenoh.open, with no router anywhere
+    assert early.poll() is None and stuck.poll() is None, children.log("early")
+    signalled = time.monotonic()
+    stuck.send_signal(signal.SIGTERM)
+    stuck.wait(STUCK_EXIT_S + 5)
+    ended = time.monotonic() - signalled
+    assert stuck.returncode == 128 + signal.SIGTERM, children.log("stuck")
+    assert "while waiting for the zenoh router" in children.log("stuck")
+    router = children.start("router", "router", "--listen", endpoint)
+    wait_listening(port, router)
+    up = time.monotonic()
+    deadline = up + STARTUP_S
+    while "agent r1 up" not in children.log("early") and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert "agent r1 up" in children.log("early"), children.log("early")
+    connected = time.monotonic() - up
+    # the retry period caps how long a waiting client lags behind its router
+    assert connected <= RETRY["period_max_ms"] / 1e3 + 2.0, connected
+    print(f"\nSIGTERM ended a process waiting for its router in {ended:.2f} s "
+          f"(bound {STUCK_EXIT_S} s + slack); a waiting agent connected {connected:.2f} s "
+          f"after the router listened")
