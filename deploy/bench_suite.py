@@ -150,6 +150,7 @@ def summarise(runs: Sequence[dict]) -> list[dict]:
             "reached_rate": sum(r["n_reached"] for r in rs) / sum(r["n_robots"] for r in rs),
             "collisions": sum(r["n_collisions"] for r in rs),
             "at_fault": sum(r["n_at_fault"] for r in rs),
+            "contract_violations": sum(r.get("contract_violations", 0) for r in rs),
             "makespan_s": _mean([r["makespan_s"] for r in rs]),
             "mean_time_to_goal_s": _mean([r["mean_time_to_goal_s"] for r in rs]),
             "mean_path_length_m": _mean([r["mean_path_length_m"] for r in rs]),
@@ -206,19 +207,22 @@ def render_markdown(summary: Sequence[dict], table1: Sequence[dict], config: dic
         "goals, fixed ones jitter their starts (2 cm, 0.1 rad) for k > 0.", "",
         "Success: every robot reached its goal without any contact. Collisions are "
         "contacts summed over the runs; at fault: with a wall/obstacle or another robot "
-        "(contacts with people are not blamed). Makespan over fully successful runs, time to "
+        "(contacts with people are not blamed). Contract violations: events of the runtime "
+        "safety monitor (sim_world/contract.py). Makespan over fully successful runs, time to "
         "goal / path length / curvature over the robots that arrived (curvature: Menger, "
         "1 cm samples, averaged over path length, 1/m). Clearance: the worst over the runs. "
         "Planner: compute time per plan pooled over the runs (ms).", "",
-        "| scenario | policy | runs | success | reached | coll. | at fault | makespan s "
+        "| scenario | policy | runs | success | reached | coll. | at fault | contract viol. "
+        "| makespan s "
         "| time to goal s | path m | curvature | min clear. m | plan ms p50 | p99 "
         "| stalled plans |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary:
         lines.append(
             f"| {r['scenario']} | {r['policy']} | {r['runs']} | {r['success_rate']:.0%} "
             f"| {r['reached_rate']:.0%} | {r['collisions']} | {r['at_fault']} "
+            f"| {r.get('contract_violations', 0)} "
             f"| {_f(r['makespan_s'], '.1f')} | {_f(r['mean_time_to_goal_s'], '.1f')} "
             f"| {_f(r['mean_path_length_m'], '.2f')} | {_f(r['mean_curvature'], '.2f')} "
             f"| {_f(r['min_clearance_m'], '.3f')} | {_f(r['compute_ms_median'], '.2f')} "
