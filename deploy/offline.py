@@ -85,6 +85,7 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
                 if scenario.faults.active() else None)
     frames = FrameFilter()
     ledger = AnswerLedger()
+    unadopted: list[tuple[str, PlanInfo]] = []
     state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
     result = OfflineResult(metrics={})
     statuses: dict[str, int] = {}
@@ -121,14 +122,17 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
             if isinstance(item, ScanDelivery):
                 ledger.hold(item)  # as sim_world: out once the pose at its stamp is
             else:
+                for rid, plan in unadopted:  # as sim_world: plans take effect with a frame
+                    world.on_plan(rid, plan)
+                unadopted.clear()
                 plans += _deliver_frame(item, runtimes, world, frames)
                 ledger.frame(item, runtimes)
         for item in ledger.ready():
             plan = runtimes[item.robot_id].on_scan(
                 LaserScan(stamp=item.stamp, ranges=item.ranges, **scan_fields))
             plans += [(item.robot_id, plan)] if plan is not None else []
-        for rid, plan in plans:
-            world.on_plan(rid, plan)  # adopted now, as sim_world learns of it
+        unadopted += plans
+        for _, plan in plans:
             statuses[plan.status] = statuses.get(plan.status, 0) + 1
             if plan.compute_ms > 0:
                 result.compute_ms.append(plan.compute_ms)

@@ -129,6 +129,9 @@ class SimNode:
                          if scenario.faults.active() else None)
         self._outbox: list[Delivery] = []
         self.ledger = AnswerLedger()
+        self._unadopted: list[tuple[str, PlanInfo]] = []
+        #: wall seconds per phase of a step (lockstep: where the time goes), logged at the end
+        self.wall: Counter[str] = Counter()
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._frame_number = 0
         # streamed as the run goes: a long (patrol, soak) run must not grow in memory
@@ -239,7 +242,17 @@ class SimNode:
         rid = self.keys.robot_id_of(key)
         if rid is not None and rid in self.scan_pubs:
             self.ledger.plan_answered(rid, msg.stamp)
+            if self.lockstep:
+                self._unadopted.append((rid, msg))  # adopted with the next frame (below)
+            else:
+                self.world.on_plan(rid, msg)
+
+    def _adopt_plans(self) -> None:
+        """Lockstep: the plans that came in since the last frame take effect now, the instant
+        the agents' next commands start using them (and a deterministic one)."""
+        for rid, msg in self._unadopted:
             self.world.on_plan(rid, msg)
+        self._unadopted.clear()
 
     def _await_commands(self, pending: set[str], stamp: float, stop: threading.Event) -> None:
         """Lockstep: wait until the live robots in ``pending`` answered the pose of ``stamp``."""
@@ -259,6 +272,13 @@ class SimNode:
 
     def _await_plans(self, stop: threading.Event) -> None:
         """Lockstep: wait for every plan the delivered scans and poses make certain."""
+        started = time.perf_counter()
+        try:
+            self._wait_plans(stop)
+        finally:
+            self.wall["plans"] += time.perf_counter() - started
+
+    def _wait_plans(self, stop: threading.Event) -> None:
         deadline = time.monotonic() + self.scenario.sim.lockstep_timeout_s
         while not stop.is_set():
             owed = self.ledger.plans_due(self.live.snapshot())
@@ -302,6 +322,10 @@ class SimNode:
             out.extend(self.injector.due(self.world.t))
         return out
 
+    @property
+    def frames_captured(self) -> int:
+        return self._frame_number
+
     def _publish(self, item: Delivery) -> None:
         if isinstance(item, FrameDelivery):
             bodies = [MocapBody(name=name, x=float(p[0]), y=float(p[1]), yaw=float(p[2]),
@@ -319,11 +343,16 @@ class SimNode:
 
         Each frame is answered before the next goes out; a scan goes out once its robot has
         been sent the pose at its stamp (:meth:`AnswerLedger.hold`). Scans go out together
-        and their plans are awaited together (the agents plan in parallel), except that a
-        second scan of one robot waits for the first one's plan (an agent keeps only the
-        newest message of a key, so it would never see the first)."""
+        and their plans are awaited before the next frame goes out, so the agents plan in
+        parallel with each other and with physics; a second scan of one robot waits for the
+        first one's plan (an agent keeps only the newest message of a key, so it would
+        never see the first)."""
         for item in self._released():
             if isinstance(item, FrameDelivery):
+                # The plans of the scans sent since the last frame were computed while
+                # physics stepped; they are needed only from the next pose answer on.
+                self._await_plans(stop)
+                self._adopt_plans()
                 self._publish(item)
                 answering = self.ledger.frame(item, self.robot_ids)
                 self._await_commands(answering, item.stamp, stop)
@@ -337,7 +366,6 @@ class SimNode:
             self._publish(item)
             self.ledger.scan(item.robot_id, item.stamp)
             batch.add(item.robot_id)
-        self._await_plans(stop)
 
     def _publish_state(self) -> None:
         snap = self.world.snapshot()
@@ -382,6 +410,8 @@ class SimNode:
 
     def step(self, stop: threading.Event) -> None:
         world = self.world
+        clock = time.perf_counter
+        t0 = clock()
         self.publish_status()
         self.people.sync()
         frame_step = world.step_index % self._frame_every == 0
@@ -394,7 +424,11 @@ class SimNode:
                 self._capture_frame()
                 self._capture_scans(self._pending_scans)
                 self._pending_scans = []
+            t1 = clock()
+            self.wall["sensors"] += t1 - t0
             self._deliver_lockstep(stop)
+            t0 = clock()
+            self.wall["answers"] += t0 - t1
         else:
             if frame_step:
                 self._capture_frame()
@@ -404,7 +438,11 @@ class SimNode:
             self._apply(self.inbox.drain(), None)
         if world.step_index % self._state_every == 0:
             self._publish_state()
-        for event in world.step():
+        t1 = clock()
+        events = world.step()
+        self.wall["physics"] += clock() - t1
+        self.wall["state"] += t1 - t0
+        for event in events:
             self.event_pub.put(SimEvent(stamp=event.t, kind="collision", a=event.a, b=event.b,
                                         value=event.relative_speed))
 
@@ -460,6 +498,13 @@ def main(config: zenoh.Config, keys: KeySpace, scenario: Scenario, *, lockstep: 
         wall = time.monotonic() - started
         _log.info("stepped %.1f s sim time in %.1f s wall: %.2fx real time", world.t, wall,
                   world.t / wall if wall > 0 else float("inf"))
+        frames = max(1, node.frames_captured)
+        answers = node.wall["answers"] - node.wall["plans"]
+        _log.info("wall per mocap frame (%d frames): sensors %.2f ms, pose answers %.2f ms, "
+                  "plan answers %.2f ms, physics+metrics %.2f ms, state %.2f ms", frames,
+                  *(1e3 * v / frames for v in (node.wall["sensors"], answers,
+                                               node.wall["plans"], node.wall["physics"],
+                                               node.wall["state"])))
         metrics = node.finish(reason)
         time.sleep(0.2)  # let the last events leave before the session closes
     _log.info("sim %s after %.1f s sim time: %s", reason, world.t, metrics.get("success"))
