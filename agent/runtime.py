@@ -46,7 +46,11 @@ from .policy import make_navigator
 from .pose_buffer import PoseBuffer
 from .scan import ScanInput
 
-__all__ = ["AgentRuntime", "RuntimeStats"]
+__all__ = ["MAX_SCAN_LEAD_S", "AgentRuntime", "RuntimeStats"]
+
+#: s: a scan stamped further ahead of the newest pose than this is refused (a pose dropout
+#: in the lab lasts well under it; a bad clock does not)
+MAX_SCAN_LEAD_S = 2.0
 
 
 def _in_world(x: float, y: float) -> bool:
@@ -143,7 +147,15 @@ class AgentRuntime:
         if self._last_scan_stamp is not None and msg.stamp <= self._last_scan_stamp:
             self.rejected["scan/out_of_order"] += 1
             return None
-        self._last_scan_stamp = msg.stamp
+        newest = self.poses.newest_stamp
+        if newest is None or msg.stamp > newest + MAX_SCAN_LEAD_S:
+            # Not ordered against anything yet, or stamped far ahead of every pose (a forged
+            # or corrupt clock): taking its stamp as the order would freeze the robot.
+            if newest is not None:
+                self.rejected["scan/stamp_jump"] += 1
+                return None
+        else:
+            self._last_scan_stamp = msg.stamp
         self._pending_scan = (msg, self._clock())
         self._last_input_wall = self._pending_scan[1]
         return self._try_plan()

@@ -115,9 +115,19 @@ def test_scan_waits_for_the_pose_at_its_stamp_then_plans(rt):
 
 def test_scan_without_pose_near_its_stamp_is_counted(rt):
     rt.on_pose(pose(0.0))
-    rt.on_scan(scan(5.0))
-    rt.on_pose(pose(5.5))  # the bracket around 5.0 is 5.5 s wide: no trustworthy pose
+    rt.on_scan(scan(1.5))
+    rt.on_pose(pose(2.0))  # the bracket around 1.5 is 2 s wide: no trustworthy pose
     assert rt.rejected["scan/no_pose_at_stamp"] == 1
+
+
+def test_a_scan_stamped_far_ahead_of_every_pose_is_refused_and_freezes_nothing(rt):
+    rt.on_pose(pose(0.0))
+    assert rt.on_scan(scan(1e6)) is None  # a corrupt or forged clock
+    assert rt.rejected["scan/stamp_jump"] == 1
+    rt.on_pose(pose(0.2))
+    plan = rt.on_scan(scan(0.2))  # the real stream goes on
+    assert plan is not None and plan.status in ("ok", "latched")
+    assert moving(rt.on_pose(pose(0.21))[0])
 
 
 def test_estop_stops_and_release_resumes_after_a_new_plan(rt):

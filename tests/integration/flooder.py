@@ -31,7 +31,8 @@ __all__ = ["STALE_STAMP", "flood_report", "main", "payloads", "start_flood"]
 REPO = Path(__file__).resolve().parents[2]
 
 #: s: the stamp of every stale message (a run's first second; floods come later)
-STALE_STAMP = 0.5
+#: between two sim stamps (k * 10 ms): no real pose or scan of the run carries it
+STALE_STAMP = 0.505
 KINDS = ("garbage", "stale-scan", "stale-pose", "mixed-scan", "mixed-pose")
 
 
