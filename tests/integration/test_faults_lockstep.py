@@ -20,31 +20,13 @@ from deploy.offline import run_offline
 from schemas.scenario import load_scenario
 
 from .conftest import REPO, free_port
+from .test_runtime import THREE_ROBOTS
 
 pytestmark = pytest.mark.integration
 
-SCENARIO = """
-name = "three_faulty"
-seed = 3
-duration_s = 60
-lockstep = true
-[world]
-bounds = [-1.6, -1.6, 1.6, 1.6]
-[sensor]
-noise_std = 0.005
-[[robots]]
-id = "r1"
-start = [-0.8, 0.0, 0.0]
-goal = [0.8, 0.0]
-[[robots]]
-id = "r2"
-start = [0.8, 0.1, 3.14159]
-goal = [-0.8, 0.1]
-[[robots]]
-id = "r3"
-start = [0.0, -0.8, 1.5708]
-goal = [0.0, 0.8]
-"""
+# the three robots of test_runtime, with time to spare for the faults
+SCENARIO = THREE_ROBOTS.replace('name = "three"', 'name = "three_faulty"').replace(
+    "duration_s = 40", "duration_s = 60")
 
 FAULTS = """
 [scan]
