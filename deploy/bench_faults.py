@@ -24,6 +24,7 @@ import numpy as np
 from schemas.faults import faults_from_mapping
 from schemas.scenario import ScenarioError, load_scenario
 
+from .bench_bad_input import render_bad_input, run_bad_input
 from .bench_sim import machine_info
 from .bench_suite import Case, execute, positive_int, seed_variant
 from .launcher import scenario_path
@@ -128,21 +129,32 @@ def run(args: argparse.Namespace) -> int:
         print(f"insetnav bench faults: {err}", file=sys.stderr)
         return EXIT_USAGE
     started = time.perf_counter()
+    if "table" not in args.parts:
+        tagged_cases = []
     results = execute([c for _, _, c in tagged_cases], args.jobs, args.out / "runs.jsonl")
     tagged = [(kind, label, r) for (kind, label, _), r in zip(tagged_cases, results,
                                                                strict=True)]
     command = (f"insetnav bench faults --scenarios {' '.join(args.scenarios)} "
-               f"--seeds {args.seeds}" + (f" --kinds {' '.join(kinds)}" if args.kinds else ""))
+               f"--seeds {args.seeds}" + (f" --kinds {' '.join(kinds)}" if args.kinds else "")
+               + f" --parts {' '.join(args.parts)}")
     config = {"command": command, "machine": machine_info(), "runs": len(results),
               "wall_s": time.perf_counter() - started}
     rows = fault_rows(tagged)
+    bad_input = None
+    if "bad-input" in args.parts:
+        bad_input = run_bad_input(args.bad_input_scenario, args.repeats)
+    config["wall_s"] = time.perf_counter() - started
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "faults.json").write_text(json.dumps(
-        {"config": config, "levels": LEVELS, "rows": rows}, indent=1))
-    text = render_markdown(rows, config)
+        {"config": config, "levels": LEVELS, "rows": rows, "bad_input": bad_input}, indent=1))
+    text = render_markdown(rows, config) if rows else f"# `{command}`\n"
+    if bad_input is not None:
+        text += "\n" + render_bad_input(bad_input, command)
     (args.out / "faults.md").write_text(text)
-    print(json.dumps({"config": config, "rows": rows}) if args.json else text)
-    return 0
+    print(json.dumps({"config": config, "rows": rows, "bad_input": bad_input})
+          if args.json else text)
+    ok = bad_input is None or (bad_input["alive_throughout"] and not bad_input["collisions"])
+    return 0 if ok else 1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -156,4 +168,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folder for faults.md and faults.json (default runs/bench-faults)")
     parser.add_argument("--jobs", type=positive_int, default=1,
                         help="worker processes (default 1)")
+    parser.add_argument("--parts", nargs="+", choices=("table", "bad-input"),
+                        default=["table", "bad-input"],
+                        help="the fault table (in-process runs) and/or bad input on every "
+                        "key of a real session (default both)")
+    parser.add_argument("--bad-input-scenario", default="paper4",
+                        help="scenario of the bad-input session (default paper4)")
+    parser.add_argument("--repeats", type=positive_int, default=20,
+                        help="bad-input payloads of each kind per key (default 20)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
