@@ -189,6 +189,12 @@ def lab_principals(keys: KeySpace, robots: Sequence[str], tools: Sequence[str] =
             out.extend(_robot(keys, validate_id(rid)))
         except ValueError as err:
             raise LabConfigError(str(err)) from err
+    users = {p.user for p in out}
+    taken = sorted(users & set(tools) | {r for r in robots if f"{r}-ros2" in robots})
+    if taken:
+        # a robot named like a tool's user would share its password file entry and subject
+        raise LabConfigError(f"robot ids {taken} clash with the users of the tools "
+                             f"{list(tools)} or of another robot's ROS 2 bridge (ID-ros2)")
     out.extend(_tool(keys, role) for role in tools)
     out.extend(_tool(keys, f"human:{hid}") for hid in humans)
     return out

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from deploy.cli import main as cli_main
 from deploy.errors import LabConfigError
-from deploy.lab_acl import access_control, lab_principals
+from deploy.lab_acl import ROLE_TOOLS, access_control, lab_principals
 from deploy.lab_config import LabLayout, write_lab
 from schemas.keys import ROBOT_TOPICS, KeySpace
 
@@ -40,7 +40,14 @@ def _acl(robots: list[str]) -> dict:
     return access_control(lab_principals(KEYS, robots), KEYS.ns)
 
 
-ids = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_", min_size=1, max_size=8)
+ids = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_", min_size=1,
+              max_size=8).filter(lambda rid: rid not in ROLE_TOOLS)
+
+
+@pytest.mark.parametrize("robots", [["tb3_1", "sim"], ["operator"], ["a", "a-ros2"]])
+def test_robot_ids_that_clash_with_a_tools_user_are_refused(robots):
+    with pytest.raises(LabConfigError, match="clash"):
+        lab_principals(KEYS, robots)
 
 
 @settings(max_examples=60, deadline=None)
