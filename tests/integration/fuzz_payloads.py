@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import math
 import re
-import time
-from collections import Counter
-from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import msgpack
@@ -25,7 +22,7 @@ from schemas.errors import DecodeError
 from schemas.messages import MAX_BEAMS, MAX_STAMP, Message
 
 __all__ = ["bad_numbers", "decode_reason", "draw", "extreme", "garbage", "rejection_lines",
-           "send", "wire", "with_fields"]
+           "wire", "with_fields"]
 
 Payload = tuple[bytes, str]
 
@@ -156,17 +153,6 @@ def draw(strategy: st.SearchStrategy[Payload], n: int, seed_value: int = 8) -> l
 
     collect()
     return out
-
-
-def send(put: Callable[[str, bytes], None], key: str, payloads: Iterable[Payload],
-         pause_s: float) -> Counter[str]:
-    """Put every payload on ``key`` ``pause_s`` apart; the expected reasons, counted."""
-    sent: Counter[str] = Counter()
-    for data, reason in payloads:
-        put(key, data)
-        sent[reason] += 1
-        time.sleep(pause_s)
-    return sent
 
 
 def rejection_lines(log: Path | str, pattern: str = r"rejected") -> int:
