@@ -136,7 +136,8 @@ def test_bad_input_on_every_agent_key_is_counted_logged_and_never_moves_it(route
             time.sleep(0.003)
             session.put(key, data)
             sent[f"{name}/{reason}"] += 1
-            time.sleep(0.003)
+            # the next valid pose must not overwrite a bad one the agent has not read yet
+            time.sleep(0.008 if name == "pose" else 0.003)
     fuzz_s = time.monotonic() - started
     seen.poll(2.5)  # the agent's next statuses
     during = seen.take()
