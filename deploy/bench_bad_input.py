@@ -12,6 +12,7 @@ finish without collision, and every process must still be alive.
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import subprocess
@@ -26,6 +27,7 @@ import msgpack
 import numpy as np
 import zenoh
 
+from schemas.bus import Bus, Inbox
 from schemas.codec import MAX_PAYLOAD, encode
 from schemas.connect import ConnectOptions, zenoh_config
 from schemas.keys import KeySpace
@@ -106,33 +108,28 @@ def _valid_inputs() -> list[tuple[str, str, Callable[[KeySpace], str], Message, 
 
 
 class _Statuses:
-    """The newest rejected-counts of r1's agent, sim_world and mocap_bridge."""
+    """The newest rejected-counts of r1's agent, sim_world and mocap_bridge (over the bus)."""
 
-    def __init__(self, session: zenoh.Session, keys: KeySpace) -> None:
+    def __init__(self, bus: Bus) -> None:
+        keys = bus.keys
         self.rejected: dict[str, Counter[str]] = {p: Counter() for p in ("agent", "sim", "mocap")}
         self.seen: Counter[str] = Counter()
-        self._subs = [
-            session.declare_subscriber(keys.robot_status("r1"), self._agent),
-            session.declare_subscriber(keys.sim_status(), self._process),
-            session.declare_subscriber(keys.mocap_status(), self._process),
-        ]
+        self._inbox = Inbox()
+        bus.subscribe(self._inbox, keys.robot_status("r1"), AgentStatus, "agent")
+        bus.subscribe(self._inbox, keys.sim_status(), ProcessStatus, "sim")
+        bus.subscribe(self._inbox, keys.mocap_status(), ProcessStatus, "mocap")
 
-    def _agent(self, sample: zenoh.Sample) -> None:
-        from schemas.codec import decode
-
-        msg = decode(sample.payload.to_bytes(), AgentStatus)
-        self.rejected["agent"] = Counter(msg.rejected)
-        self.seen["agent"] += 1
-
-    def _process(self, sample: zenoh.Sample) -> None:
-        from schemas.codec import decode
-
-        msg = decode(sample.payload.to_bytes(), ProcessStatus)
-        self.rejected[msg.process] = Counter(msg.rejected)
-        self.seen[msg.process] += 1
+    def poll(self, timeout_s: float) -> None:
+        self._inbox.wait(timeout_s)
+        for item in self._inbox.drain():
+            if isinstance(item.msg, (AgentStatus, ProcessStatus)):
+                self.rejected[item.name] = Counter(item.msg.rejected)
+                self.seen[item.name] += 1
 
     def settle(self, wait_s: float) -> dict[str, Counter[str]]:
-        time.sleep(wait_s)
+        deadline = time.monotonic() + wait_s
+        while (left := deadline - time.monotonic()) > 0:
+            self.poll(left)
         return {p: Counter(c) for p, c in self.rejected.items()}
 
 
@@ -153,12 +150,12 @@ def run_bad_input(scenario: str, repeats: int, seed: int = 0) -> dict:
         config = zenoh_config(ConnectOptions(connect=(f"tcp/127.0.0.1:{port}",),
                                              namespace=_NS))
         with zenoh.open(config) as session:
-            statuses = _Statuses(session, keys)
+            statuses = _Statuses(Bus(session, keys))
             deadline = time.monotonic() + 60.0
             while min(statuses.seen[p] for p in ("agent", "sim", "mocap")) == 0:
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"no status from every process: {dict(statuses.seen)}")
-                time.sleep(0.2)
+                statuses.poll(0.2)
             before = statuses.settle(1.2)
             for process, name, key_of, valid, other in _valid_inputs():
                 payloads = bad_payloads(valid, other, rng)
@@ -183,8 +180,6 @@ def run_bad_input(scenario: str, repeats: int, seed: int = 0) -> dict:
             launcher.kill()
             launcher.wait()
     metrics_file = out / "run" / "metrics.json"
-    import json
-
     metrics = json.loads(metrics_file.read_text()) if metrics_file.exists() else {}
     return {"rows": rows, "alive_throughout": alive, "launcher_exit": code,
             "collisions": metrics.get("n_collisions"), "run_folder": str(out / "run")}
