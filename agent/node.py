@@ -56,7 +56,7 @@ def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorP
         bus.subscribe(inbox, keys.robot_estop(robot_id), EStop, "estop", latched=True)
         bus.subscribe(inbox, keys.estop(), EStop, "estop_all", latched=True)
         cmd_pub = bus.publisher(keys.robot_cmd_vel(robot_id), Twist2D, express=True)
-        plan_pub = bus.publisher(keys.robot_plan(robot_id), PlanInfo)
+        plan_pub = bus.publisher(keys.robot_plan(robot_id), PlanInfo, express=True)
         status_pub = bus.publisher(keys.robot_status(robot_id), AgentStatus,
                                    drop_when_congested=True)
         bus.liveliness_token(keys.alive("agent", robot_id))

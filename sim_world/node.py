@@ -110,7 +110,7 @@ class SimNode:
         bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
         bus.watch_liveliness(keys.alive("human", "*"), self.live.on_event)
-        self.scan_pubs = {rid: bus.publisher(keys.robot_scan(rid), LaserScan)
+        self.scan_pubs = {rid: bus.publisher(keys.robot_scan(rid), LaserScan, express=True)
                           for rid in self.robot_ids}
         self.frame_pub = bus.publisher(keys.mocap_frame(), MocapFrame, express=True)
         self.state_pub = bus.publisher(keys.sim_state(), WorldState, drop_when_congested=True)
