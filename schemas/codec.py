@@ -55,12 +55,31 @@ def _wire_name(name: str) -> str:
     return name + "_" if name in _HEADER else name
 
 
+#: values msgpack takes as they are (checked first: most fields are scalars)
+_SCALARS: Final = frozenset({float, int, str, bool, type(None)})
+
+
+@cache
+def _field_names(cls: type[BaseModel]) -> tuple[str, ...]:
+    # pydantic builds ``model_fields`` anew on every access (~2 us); the fields of a class
+    # never change, so encode looks them up once per class
+    return tuple(cls.model_fields)
+
+
+@cache
+def _wire_fields(cls: type[Message]) -> tuple[tuple[str, str], ...]:
+    """(wire key, field name) of every field of ``cls``, in field order."""
+    return tuple((_wire_name(n), n) for n in cls.model_fields)
+
+
 def _wire_value(value: object) -> object:
+    if type(value) in _SCALARS:
+        return value
     if isinstance(value, np.ndarray):
         return np.ascontiguousarray(value, dtype=WIRE_FLOAT32).tobytes()
     if isinstance(value, BaseModel):
         fields = value.__dict__
-        return {name: _wire_value(fields[name]) for name in type(value).model_fields}
+        return {name: _wire_value(fields[name]) for name in _field_names(type(value))}
     if isinstance(value, list):
         return [_wire_value(item) for item in value]
     if isinstance(value, dict):
@@ -72,8 +91,8 @@ def encode(msg: Message) -> bytes:
     """Serialise ``msg`` to its wire bytes (format in the module docstring)."""
     wire: dict[str, object] = {"t": msg.TYPE_TAG, "v": msg.SCHEMA_VERSION}
     fields = msg.__dict__
-    for name in type(msg).model_fields:
-        wire[_wire_name(name)] = _wire_value(fields[name])
+    for wire_key, name in _wire_fields(type(msg)):
+        wire[wire_key] = _wire_value(fields[name])
     data: bytes = msgpack.packb(wire, use_bin_type=True)
     if len(data) > MAX_PAYLOAD:
         raise SchemaError(f"{msg.TYPE_TAG} encodes to {len(data)} bytes > {MAX_PAYLOAD}")
