@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -188,9 +189,15 @@ class LivelinessEvent:
 class Bus:
     """Typed publish/subscribe over one zenoh session; owns what it declares."""
 
-    def __init__(self, session: zenoh.Session, keys: KeySpace) -> None:
+    def __init__(self, session: zenoh.Session, keys: KeySpace, *,
+                 inline_callbacks: bool = False) -> None:
+        """``inline_callbacks``: file samples from zenoh's network thread instead of a Python
+        thread per subscriber (see :meth:`subscribe`); never on a router's session, whose
+        network threads forward everyone's traffic and must not wait for this process's
+        GIL."""
         self.session = session
         self.keys = keys
+        self.inline_callbacks = inline_callbacks
         self._declared: list[Any] = []
 
     # -- publishing -------------------------------------------------------------------
@@ -225,6 +232,11 @@ class Bus:
         ``keep_every=N`` keeps up to N unread samples per key instead of the newest
         only (events, plans for statistics); older ones are dropped past N.
         """
+        # Inline callbacks run in zenoh's network thread, not in zenoh-python's default
+        # Python thread per subscriber: samples that arrive on one link in one order then
+        # enter the inbox in that order whatever their key (lockstep relies on it:
+        # sim_world.node.SimNode._deliver_lockstep), and each costs one thread wake-up less.
+        # The callback only files the bytes, so the network thread is not held for long.
         callback = inbox._callback(name, model, keep_every)
         if latched:
             handle = zenoh.ext.declare_advanced_subscriber(
@@ -232,7 +244,8 @@ class Bus:
                 history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1),
             )
         else:
-            handle = self.session.declare_subscriber(key, callback)
+            handle = self.session.declare_subscriber(
+                key, zenoh.handlers.Callback(callback, indirect=not self.inline_callbacks))
         self._declared.append(handle)
 
     # -- liveliness -------------------------------------------------------------------
@@ -266,9 +279,11 @@ class Bus:
 
 @contextmanager
 def open_bus(config: zenoh.Config, keys: KeySpace) -> Iterator[Bus]:
-    """Open a session and a bus on it; both are closed on exit."""
+    """Open a session and a bus on it; both are closed on exit. Callbacks run inline
+    (:class:`Bus`) unless the session is a router."""
+    inline = json.loads(config.get_json("mode") or "null") != "router"
     with zenoh.open(config) as session:
-        bus = Bus(session, keys)
+        bus = Bus(session, keys, inline_callbacks=inline)
         try:
             yield bus
         finally:

@@ -12,10 +12,13 @@ E-stops: ``NS/estop`` and ``NS/robot/ID/estop`` (latched) zero the robots' comma
 and while engaged, a second line of defence behind the agents' own e-stop handling.
 
 Real time (default): physics steps are paced by the wall clock.
-Lockstep: each step publishes the mocap frame and waits until every live agent
+Lockstep: a frame step publishes the mocap frame and waits until every live agent
 has answered that pose (a Twist2D with ``answers_stamp`` equal to the frame
-stamp), then publishes the scans due and waits for each one's PlanInfo, then
-steps physics. The order is fixed, so a seeded run reproduces exactly.
+stamp) and has answered, with a PlanInfo, each scan sent since the previous frame;
+then it publishes the scans due and steps physics. Agents plan while physics steps
+and the next frame travels, and every agent plans on a scan before it answers the
+next pose (transport order, see ``_deliver_lockstep``), so a seeded run reproduces
+exactly.
 """
 
 from __future__ import annotations
@@ -110,6 +113,8 @@ class SimNode:
         bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
         bus.watch_liveliness(keys.alive("human", "*"), self.live.on_event)
+        # express like the frame and the bridge's poses: lockstep relies on a scan reaching
+        # its agent before the pose of the next frame (_deliver_lockstep)
         self.scan_pubs = {rid: bus.publisher(keys.robot_scan(rid), LaserScan, express=True)
                           for rid in self.robot_ids}
         self.frame_pub = bus.publisher(keys.mocap_frame(), MocapFrame, express=True)
@@ -349,13 +354,16 @@ class SimNode:
         never see the first)."""
         for item in self._released():
             if isinstance(item, FrameDelivery):
-                # The plans of the scans sent since the last frame were computed while
-                # physics stepped; they are needed only from the next pose answer on.
-                self._await_plans(stop)
-                self._adopt_plans()
                 self._publish(item)
                 answering = self.ledger.frame(item, self.robot_ids)
                 self._await_commands(answering, item.stamp, stop)
+                # The plans of the scans sent since the last frame were computed while
+                # physics stepped and this frame travelled. Each agent planned before it
+                # answered this pose: its scan left here before the frame, and scans,
+                # frames and poses share one priority (express publishers), whose queue on
+                # every link is FIFO, so the scan reached the agent first.
+                self._await_plans(stop)
+                self._adopt_plans()
             else:
                 self.ledger.hold(item)
         batch: set[str] = set()
