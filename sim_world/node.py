@@ -138,6 +138,7 @@ class SimNode:
         #: wall seconds per phase of a step (lockstep: where the time goes), logged at the end
         self.wall: Counter[str] = Counter()
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
+        self._state_due = False
         self._frame_number = 0
         # streamed as the run goes: a long (patrol, soak) run must not grow in memory
         self._trajectory: TextIO | None = None
@@ -356,6 +357,8 @@ class SimNode:
             if isinstance(item, FrameDelivery):
                 self._publish(item)
                 answering = self.ledger.frame(item, self.robot_ids)
+                if self._state_due:  # built while the frame's answers travel
+                    self._publish_state()
                 self._await_commands(answering, item.stamp, stop)
                 # The plans of the scans sent since the last frame were computed while
                 # physics stepped and this frame travelled. Each agent planned before it
@@ -376,6 +379,7 @@ class SimNode:
             batch.add(item.robot_id)
 
     def _publish_state(self) -> None:
+        self._state_due = False
         snap = self.world.snapshot()
         bodies = [
             BodyState(id=body_id, kind=kind, x=float(p[0]), y=float(p[1]), yaw=float(p[2]),
@@ -423,6 +427,7 @@ class SimNode:
         self.publish_status()
         self.people.sync()
         frame_step = world.step_index % self._frame_every == 0
+        self._state_due = world.step_index % self._state_every == 0
         if self.lockstep:
             # Scans wait for the next frame (at most one mocap period), so that every agent
             # has its pose at the scan stamp exactly and no step costs an extra round trip.
@@ -444,7 +449,7 @@ class SimNode:
             for item in self._released():
                 self._publish(item)
             self._apply(self.inbox.drain(), None)
-        if world.step_index % self._state_every == 0:
+        if self._state_due:
             self._publish_state()
         t1 = clock()
         events = world.step()
