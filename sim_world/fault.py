@@ -98,6 +98,9 @@ class ContactLog:
     faults: list[bool] = field(default_factory=list)  # per contact, in event order
     humans: dict[str, HumanRecord] = field(default_factory=dict)
     _present: set[str] = field(default_factory=set)
+    #: (ids, kinds, human indices, robot indices) of the last layout seen
+    _layout: tuple[tuple[str, ...], tuple[str, ...], np.ndarray, np.ndarray] | None = field(
+        default=None, repr=False, compare=False)
 
     def update(
         self,
@@ -112,12 +115,12 @@ class ContactLog:
         """Account one instant. ids, kinds: (K,); positions, velocities (K, 2) m, m/s;
         radii (K,) m; contacts: the (a, b) id pairs of the contacts that started now, ``b``
         possibly a static-map tag (any id not among ``ids``)."""
+        human, robot = self._split(ids, kinds)
+        if not (human.size or self._present or contacts):
+            return  # nobody to follow, nobody who just left, nothing to label
         p = np.asarray(positions, dtype=np.float64)
         v = np.asarray(velocities, dtype=np.float64)
         r = np.asarray(radii, dtype=np.float64).reshape(-1)
-        kind = np.asarray(kinds)
-        human = np.flatnonzero(kind == "human")
-        robot = np.flatnonzero(kind == "robot")
         present = {ids[i] for i in human}
         for i in human:
             self._see(t, ids[i], float(p[i, 0]), float(p[i, 1]))
@@ -131,9 +134,26 @@ class ContactLog:
             for i, g in zip(human, gap.min(axis=1), strict=True):
                 rec = self.humans[ids[i]]
                 rec.min_clearance_to_robots_m = min(rec.min_clearance_to_robots_m, float(g))
-        index = {body: i for i, body in enumerate(ids)}
-        for a, b in contacts:
-            self._label(ids, index, kind, p, v, a, b)
+        if contacts:
+            index = {body: i for i, body in enumerate(ids)}
+            for a, b in contacts:
+                self._label(ids, index, kinds, p, v, a, b)
+
+    def _split(self, ids: Sequence[str], kinds: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the humans and of the robots among ``kinds``, cached per (ids, kinds):
+        the layout only changes when bodies come or go, and this runs every physics step."""
+        cached = self._layout
+        if cached is not None and (
+                (cached[0] is ids and cached[1] is kinds)
+                or (tuple(ids) == cached[0] and tuple(kinds) == cached[1])):
+            return cached[2], cached[3]
+        kind = np.asarray(kinds)
+        human = np.flatnonzero(kind == "human")
+        robot = np.flatnonzero(kind == "robot")
+        # ids and kinds are held as tuples, so later mutation of the caller's lists is seen
+        self._layout = (ids if isinstance(ids, tuple) else tuple(ids),
+                        kinds if isinstance(kinds, tuple) else tuple(kinds), human, robot)
+        return human, robot
 
     def _see(self, t: float, hid: str, x: float, y: float) -> None:
         rec = self.humans.get(hid)
@@ -144,7 +164,7 @@ class ContactLog:
         rec.last_xy = (x, y)
         rec.last_seen_s = t
 
-    def _label(self, ids: Sequence[str], index: dict[str, int], kind: np.ndarray,
+    def _label(self, ids: Sequence[str], index: dict[str, int], kind: Sequence[str],
                p: np.ndarray, v: np.ndarray, a: str, b: str) -> None:
         ia, ib = index.get(a), index.get(b)
         people = [i for i in (ia, ib) if i is not None and kind[i] == "human"]

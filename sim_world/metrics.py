@@ -54,17 +54,38 @@ class CollisionEvent:
 
 
 _Index = np.ndarray | slice  # track rows or body indices; a slice when contiguous
+#: m per m of world scale: margin of the clearance bounds below over float rounding (which
+#: is ~1e-15 of the scale), so a skipped computation provably could not have changed anything
+_BOUND_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
 class _Layout:
-    """Where the tracked robots are among the bodies of an update (cached per ids, kinds)."""
+    """Where the tracked robots are among the bodies of an update, and what follows from the
+    radii alone (cached per ids, kinds and radii: they only change when bodies come or go)."""
 
     key: tuple[tuple[str, ...], tuple[str, ...]]
     body: _Index  # (J,) positions among the K bodies
     rows: _Index  # (J,) their track rows
     tracked: np.ndarray  # (K,) bool
     count: int
+    body_idx: np.ndarray  # (J,) body as an index array
+    radii: np.ndarray  # (K,) m, a private copy
+    r_body: np.ndarray  # (J,) m
+    sums: np.ndarray  # (J, K) r_i + r_j, -inf where j is i itself (clearance +inf there)
+    keep: np.ndarray  # (J, K) bool: pairs a contact is looked for in (robot pairs once)
+
+
+@dataclass(frozen=True)
+class _Bound:
+    """Positions at the last exact computation of one clearance kind, and per tracked robot
+    how far the bodies may move from them before that clearance could reach the robot's
+    running minimum (or 0: a contact). See :meth:`MetricsAccumulator._clearances`."""
+
+    layout: _Layout
+    smap: StaticMap
+    z0: np.ndarray  # (K,) complex x + iy (m)
+    lim: np.ndarray  # (J,) m, slack already subtracted
 
 
 def _as_slice(index: np.ndarray) -> _Index:
@@ -72,6 +93,29 @@ def _as_slice(index: np.ndarray) -> _Index:
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0]) + index.size)
     return index
+
+
+def _pair_rows(rows: np.ndarray, p: np.ndarray, sums: np.ndarray) -> np.ndarray:
+    """:func:`pairwise_clearance` restricted to some rows, with the radius sums given.
+
+    rows (J, 2), p (K, 2) m; sums (J, K) m (-inf on a row's own column). Elementwise the same
+    operations as :func:`pairwise_clearance`, so every entry is bit for bit its entry.
+    """
+    dx = rows[:, None, 0] - p[None, :, 0]
+    dy = rows[:, None, 1] - p[None, :, 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    out = np.sqrt(dx, out=dx)
+    out -= sums  # x - (-inf) = +inf, as fill_diagonal(inf) after subtracting the radii
+    return out
+
+
+def _complex(p: np.ndarray) -> np.ndarray:
+    """(K, 2) float64 points as (K,) complex x + iy (a view when the rows allow one)."""
+    if p.strides[1] == p.itemsize:
+        return p.view(np.complex128)[:, 0]
+    return np.ascontiguousarray(p).view(np.complex128)[:, 0]
 
 
 class MetricsAccumulator:
@@ -111,6 +155,9 @@ class MetricsAccumulator:
         self._active: set[tuple[str, str]] = set()
         self._events: list[CollisionEvent] = []
         self._layout_cache: _Layout | None = None
+        self._layout_src: tuple[object, object, object] | None = None  # objects it came from
+        self._pair_bound: _Bound | None = None
+        self._static_bound: _Bound | None = None
         self._n_reached = 0  # robots that have arrived
         self._n_unseen = 0  # robots with no position yet
         self.contacts = ContactLog()  # who was at fault, per-human records
@@ -182,30 +229,80 @@ class MetricsAccumulator:
         k = len(ids)
         if p.shape != (k, 2) or v.shape != (k, 2) or r.shape != (k,) or len(kinds) != k:
             raise InvalidInputError("ids, kinds, positions, velocities and radii disagree in size")
-        lay = self._layout(ids, kinds)
+        lay = self._layout(ids, kinds, radii, r)
         if lay.count == 0:
             self._active = set()
             return []
         self._advance_paths(t, lay.rows, p[lay.body])
-        pair = pairwise_clearance(p, r)
-        static = disc_clearance_to_map(p, r, smap)
-        mc = self._min_clearance
-        mc[lay.rows] = np.minimum(mc[lay.rows],
-                                  np.minimum(pair[lay.body].min(axis=1), static[lay.body]))
-        new = self._contacts(t, ids, lay.tracked, pair, static, v)
+        new = self._clearances(t, ids, lay, p, v, smap)
         self.contacts.update(t, ids, kinds, p, v, r, [(e.a, e.b) for e in new])
         return new
 
-    def _layout(self, ids: Sequence[str], kinds: Sequence[str]) -> _Layout:
+    def _layout(self, ids: Sequence[str], kinds: Sequence[str], radii: object,
+                r: np.ndarray) -> _Layout:
+        """The cached layout; the same (ids, kinds, read-only radii) objects as last time are
+        trusted by identity (the world passes its cached tuples), anything else by value."""
+        lay = self._layout_cache
+        src = self._layout_src
+        if (lay is not None and src is not None and src[0] is ids and src[1] is kinds
+                and src[2] is radii and isinstance(radii, np.ndarray)
+                and not radii.flags.writeable):
+            return lay
         # only robots get metrics rows; a human sharing a robot's id is still just an obstacle
         key = (tuple(ids), tuple(kinds))
-        if self._layout_cache is None or self._layout_cache.key != key:
-            rows = np.array([self._row.get(i, -1) if kind == "robot" else -1
-                             for i, kind in zip(ids, kinds, strict=True)], dtype=np.int64)
-            body = np.flatnonzero(rows >= 0)
-            self._layout_cache = _Layout(key, _as_slice(body), _as_slice(rows[body]),
-                                         rows >= 0, body.size)
-        return self._layout_cache
+        if (lay is None or lay.key != key or lay.radii.shape != r.shape
+                or not np.array_equal(lay.radii, r)):
+            lay = self._layout_cache = _new_layout(key, self._row, r)
+            self._pair_bound = self._static_bound = None
+        self._layout_src = (ids, kinds, radii)
+        return lay
+
+    def _clearances(self, t: float, ids: Sequence[str], lay: _Layout, p: np.ndarray,
+                    v: np.ndarray, smap: StaticMap) -> list[CollisionEvent]:
+        """Running minimum clearances and new contacts of the tracked robots.
+
+        Either clearance kind (to other bodies, to the static map) is skipped when it provably
+        cannot lower any tracked robot's running minimum nor be negative: since the last
+        exact computation, with per-robot minima m_i, no body moved more than d_j, so every
+        clearance is at least m_i - d_i - max_j d_j (bodies), m_i - d_i (map). The minima, the
+        contacts and everything reported are exactly those of computing it every step.
+        """
+        z = _complex(p)
+        pb = p[lay.body]
+        pair = static = None
+        d_p = None
+        pbound, sbound = self._pair_bound, self._static_bound
+        pair_known = static_known = False  # True: provably above the minima and above 0
+        if pbound is not None and pbound.layout is lay and pbound.smap is smap:
+            d_p = np.abs(z - pbound.z0)
+            pair_known = bool((d_p[lay.body] + d_p.max() < pbound.lim).all())
+        if sbound is not None and sbound.layout is lay and sbound.smap is smap:
+            d_s = d_p if d_p is not None and pbound is not None and sbound.z0 is pbound.z0 \
+                else np.abs(z - sbound.z0)
+            static_known = bool((d_s[lay.body] < sbound.lim).all())
+        mc = self._min_clearance
+        rows = lay.rows
+        if not pair_known:
+            pair = _pair_rows(pb, p, lay.sums)
+            pmin = pair.min(axis=1)
+        if not static_known:
+            static = disc_clearance_to_map(pb, lay.r_body, smap)
+        if pair is not None and static is not None:
+            mc[rows] = np.minimum(mc[rows], np.minimum(pmin, static))
+        elif pair is not None:  # the map is farther than the minimum: it cannot be the least
+            mc[rows] = np.minimum(mc[rows], pmin)
+        elif static is not None:
+            mc[rows] = np.minimum(mc[rows], static)
+        if pair is not None or static is not None:
+            floor = np.maximum(mc[rows], 0.0)
+            z0 = z.copy()
+            slack = _BOUND_SLACK * (1.0 + float(np.abs(z0).max()) + 2.0 * float(lay.radii.max()))
+            with np.errstate(invalid="ignore"):  # inf - inf: NaN, never skipped
+                if pair is not None:
+                    self._pair_bound = _Bound(lay, smap, z0, pmin - floor - slack)
+                if static is not None:
+                    self._static_bound = _Bound(lay, smap, z0, static - floor - slack)
+        return self._contacts(t, ids, lay, pair, static, v)
 
     def _advance_paths(self, t: float, rows: _Index, pos: np.ndarray) -> None:
         """Path length, curvature samples and arrival of the robots in ``rows`` (J,) at pos."""
@@ -256,30 +353,37 @@ class MetricsAccumulator:
         self,
         t: float,
         ids: Sequence[str],
-        tracked: np.ndarray,
-        pair: np.ndarray,
-        static: np.ndarray,
+        lay: _Layout,
+        pair: np.ndarray | None,
+        static: np.ndarray | None,
         v: np.ndarray,
     ) -> list[CollisionEvent]:
-        hit_static = tracked & (static < 0.0)
-        touching = pair < 0.0
-        if not (hit_static.any() or touching.any()):
+        """New contacts from the tracked rows' clearances (None: known to be all positive)."""
+        hit_static = static < 0.0 if static is not None else None
+        touching = pair < 0.0 if pair is not None else None
+        if not ((hit_static is not None and hit_static.any())
+                or (touching is not None and touching.any())):
             self._active = set()
             return []
+        j_rows, k = lay.count, lay.tracked.size
+        if hit_static is None:
+            hit_static = np.zeros(j_rows, dtype=bool)
+        if touching is None:
+            touching = np.zeros((j_rows, k), dtype=bool)
         # robot-robot pairs once (i < j); robot-human pairs from the robot's side
-        k = len(ids)
-        lower = np.tril(np.ones((k, k), dtype=bool), -1)
-        touching &= tracked[:, None] & ~(tracked[None, :] & lower)
+        touching &= lay.keep
+        tracked = lay.tracked
         now: set[tuple[str, str]] = set()
         new: list[CollisionEvent] = []
-        for i in np.flatnonzero(hit_static | touching.any(axis=1)):
+        for row in np.flatnonzero(hit_static | touching.any(axis=1)):
+            i = lay.body_idx[row]
             a = ids[i]
-            if hit_static[i]:
+            if hit_static[row]:
                 key = (a, STATIC)
                 now.add(key)
                 if key not in self._active:
                     new.append(CollisionEvent(t, a, STATIC, float(np.hypot(*v[i]))))
-            for j in np.flatnonzero(touching[i]):
+            for j in np.flatnonzero(touching[row]):
                 key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
                 now.add(key)
                 if key not in self._active:
@@ -322,6 +426,22 @@ class MetricsAccumulator:
             "messages": dict(messages),
             **self.contacts.to_dict(),
         }
+
+
+def _new_layout(key: tuple[tuple[str, ...], tuple[str, ...]], track_rows: dict[str, int],
+                r: np.ndarray) -> _Layout:
+    ids, kinds = key
+    rows = np.array([track_rows.get(i, -1) if kind == "robot" else -1
+                     for i, kind in zip(ids, kinds, strict=True)], dtype=np.int64)
+    body = np.flatnonzero(rows >= 0)
+    tracked = rows >= 0
+    radii = r.copy()
+    sums = radii[body, None] + radii[None, :]  # grouped as in pairwise_clearance
+    sums[np.arange(body.size), body] = -np.inf
+    lower = np.arange(r.size)[None, :] < body[:, None]  # j < i
+    keep = ~(tracked[None, :] & lower)
+    return _Layout(key, _as_slice(body), _as_slice(rows[body]), tracked, body.size, body,
+                   radii, radii[body], sums, keep)
 
 
 def _checked_goal(goal: tuple[float, float] | None, tolerance: float) -> np.ndarray:

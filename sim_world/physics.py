@@ -8,7 +8,7 @@ import numpy as np
 
 from sim_world.errors import InvalidInputError
 
-__all__ = ["clip_commands", "holonomic_step", "unicycle_step", "wrap_angle"]
+__all__ = ["clip_commands", "holonomic_step", "unicycle_kernel", "unicycle_step", "wrap_angle"]
 
 _EPS = float(np.finfo(np.float64).eps)
 
@@ -33,17 +33,36 @@ def unicycle_step(state: np.ndarray, command: np.ndarray, dt: float) -> np.ndarr
         raise InvalidInputError(f"{s.shape[0]} states but {u.shape[0]} commands")
     if not (math.isfinite(dt) and dt >= 0.0):
         raise InvalidInputError(f"dt must be finite and >= 0, got {dt!r}")
-    v, w = u[:, 0], u[:, 1]
+    return unicycle_kernel(s, u[:, 0], u[:, 1], dt)
+
+
+def unicycle_kernel(state: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`unicycle_step` without the input checks, for callers whose arrays are known good.
+
+    state: (K, 3) float64; v, w: (K,) float64; dt >= 0. The world calls this every physics
+    step on its own state, where the checks cost as much as the arithmetic.
+    """
     half = 0.5 * w * dt
     # sin(h)/h with h -> eps at 0 (where it is 1 to the last bit), as numpy's sinc does
     # internally but without its pi scaling round trip and wrapper overhead
     y = np.where(half == 0.0, _EPS, half)
     chord = v * dt * (np.sin(y) / y)
-    heading = s[:, 2] + half
-    out = np.empty_like(s)
-    out[:, 0] = s[:, 0] + chord * np.cos(heading)
-    out[:, 1] = s[:, 1] + chord * np.sin(heading)
-    out[:, 2] = wrap_angle(s[:, 2] + w * dt)
+    yaw = state[:, 2]
+    heading = yaw + half
+    out = np.empty_like(state)
+    np.cos(heading, out=out[:, 0])
+    out[:, 0] *= chord
+    out[:, 0] += state[:, 0]
+    np.sin(heading, out=out[:, 1])
+    out[:, 1] *= chord
+    out[:, 1] += state[:, 1]
+    # wrap_angle(yaw + w dt), the same operations in place
+    a = out[:, 2]
+    np.multiply(w, dt, out=a)
+    a += yaw
+    np.subtract(np.pi, a, out=a)
+    np.mod(a, 2.0 * np.pi, out=a)
+    np.subtract(np.pi, a, out=a)
     return out
 
 

@@ -23,7 +23,7 @@ from sim_world.geometry import StaticMap, disc_clearance_to_map
 from sim_world.humans import WaypointWalker, waypoint_velocity
 from sim_world.lidar import LidarSpec, cast_scans
 from sim_world.metrics import CollisionEvent, MetricsAccumulator
-from sim_world.physics import unicycle_step, wrap_angle
+from sim_world.physics import unicycle_kernel, wrap_angle
 from sim_world.social import Discs, make_social_force
 
 __all__ = ["BodySpec", "World", "WorldSnapshot"]
@@ -137,7 +137,15 @@ class World:
         self._walker_index: dict[str, int] = {}
         self._scan_phase: dict[str, float] = {}
         self._social_step = make_social_force()
+        # cached per set of bodies (rebuilt by add_body/remove_body, see _reindex): a step
+        # reads them instead of walking the specs
+        self._ids: tuple[str, ...] = ()
+        self._kinds: tuple[str, ...] = ()
+        self._radii = np.empty(0)  # (K,) m, read-only
+        self._walkers: list[tuple[int, BodySpec]] = []  # (row, spec) of the blind walkers
         self._social_idx = np.empty(0, dtype=np.int64)  # rows of the social walkers
+        self._others_idx = np.empty(0, dtype=np.int64)  # rows of every other body
+        self._social_v_max = np.empty(0)  # m/s, per social walker
         self.metrics = MetricsAccumulator([], np.empty((0, 2)), np.empty(0), scenario_name, seed)
         #: the invariant-set contract checked on ground truth; plans come from the node
         self.contract = contract
@@ -153,7 +161,7 @@ class World:
 
     @property
     def ids(self) -> list[str]:
-        return [s.id for s in self._specs]
+        return list(self._ids)
 
     def spec(self, body_id: str) -> BodySpec:
         return self._specs[self._index(body_id)]
@@ -174,7 +182,7 @@ class World:
         self._velocities = np.vstack([self._velocities, [0.0, 0.0]])
         if spec.walker is not None:
             self._walker_index[spec.id] = spec.walker.index
-        self._index_social()
+        self._reindex()
         if spec.kind == "robot":
             # unsynchronised sensors: each robot's scan instants are offset by its own phase
             self._scan_phase[spec.id] = float(self._rng.uniform(0.0, self.scan_period))
@@ -196,13 +204,23 @@ class World:
         self._omegas = np.delete(self._omegas, i)
         self._walker_index.pop(body_id, None)
         self._scan_phase.pop(body_id, None)
-        self._index_social()
+        self._reindex()
         if self.contract is not None:
             self.contract.drop_robot(body_id)
 
-    def _index_social(self) -> None:
-        self._social_idx = np.array([i for i, s in enumerate(self._specs) if s.social],
-                                    dtype=np.int64)
+    def _reindex(self) -> None:
+        """Rebuild what only changes when bodies come or go (ids, kinds, radii, walkers)."""
+        specs = self._specs
+        self._ids = tuple(s.id for s in specs)
+        self._kinds = tuple(s.kind for s in specs)
+        self._radii = np.array([s.radius for s in specs], dtype=np.float64)
+        self._radii.setflags(write=False)
+        self._walkers = [(i, s) for i, s in enumerate(specs)
+                         if s.walker is not None and not s.social]
+        social = [i for i, s in enumerate(specs) if s.social]
+        self._social_idx = np.array(social, dtype=np.int64)
+        self._others_idx = np.setdiff1d(np.arange(len(specs)), self._social_idx)
+        self._social_v_max = np.array([specs[i].v_max for i in social], dtype=np.float64)
 
     def set_goal(self, body_id: str, goal: tuple[float, float] | None) -> None:
         """Change a robot's goal for the metrics (arrival is judged against it)."""
@@ -230,7 +248,7 @@ class World:
         ok = edge <= band
         ok &= disc_clearance_to_map(cand, np.full(len(cand), radius), self.smap) >= radius
         if self._specs:
-            r = np.array([s.radius for s in self._specs])
+            r = self._radii
             gap = np.hypot(
                 cand[:, None, 0] - self._poses[None, :, 0],
                 cand[:, None, 1] - self._poses[None, :, 1],
@@ -265,14 +283,17 @@ class World:
         """Advance one physics step of dt; returns the collisions that started."""
         dt = self.dt
         fresh = (self.t - self._stamps) <= self.command_timeout_s
-        cmd = np.where(fresh[:, None], self._commands, 0.0)
+        # (2, K): row 0 the speeds, row 1 the turn rates (stale commands are zero)
+        cmd = np.where(fresh, self._commands.T, 0.0)
+        speeds, omegas = cmd
         old = self._poses
-        new = unicycle_step(old, cmd, dt)
-        speeds, omegas = cmd[:, 0].copy(), cmd[:, 1].copy()
-        vel = np.stack([speeds * np.cos(new[:, 2]), speeds * np.sin(new[:, 2])], axis=1)
-        for i, spec in enumerate(self._specs):
-            if spec.walker is None or spec.social:
-                continue
+        new = unicycle_kernel(old, speeds, omegas, dt)
+        # world velocity: speed along the new heading (filled in place, no stack)
+        vel = np.empty((len(speeds), 2))
+        np.cos(new[:, 2], out=vel[:, 0])
+        np.sin(new[:, 2], out=vel[:, 1])
+        vel *= speeds[:, None]
+        for i, spec in self._walkers:
             wv, self._walker_index[spec.id] = waypoint_velocity(
                 old[i, :2], spec.walker, dt, self._walker_index[spec.id]
             )
@@ -297,8 +318,8 @@ class World:
         Everyone moves simultaneously: the walkers react to the state at the start of the
         step (``old`` poses, the velocities of the previous step)."""
         idx = self._social_idx
-        others = np.setdiff1d(np.arange(len(self._specs)), idx)
-        radii = np.array([s.radius for s in self._specs])
+        others = self._others_idx
+        radii = self._radii
         goals = np.empty((idx.size, 2))
         desired = np.empty(idx.size)
         for row, i in enumerate(idx):
@@ -316,7 +337,7 @@ class World:
             desired[row] = walker.speed
         people = Discs(old[idx, :2], self._velocities[idx], radii[idx])
         robots = Discs(old[others, :2], self._velocities[others], radii[others])
-        v_max = np.array([self._specs[i].v_max for i in idx])
+        v_max = self._social_v_max
         pos, v = self._social_step(people, goals, desired, v_max, robots, self.smap, self.dt)
         # nobody leaves the room, walls or not
         xmin, ymin, xmax, ymax = self.smap.bounds
@@ -333,14 +354,13 @@ class World:
         vel[idx] = v
 
     def _account(self) -> list[CollisionEvent]:
-        ids = self.ids
-        radii = np.array([s.radius for s in self._specs])
+        # the same tuple and array objects every step: the monitor and the metrics see
+        # unchanged layouts by identity
+        pos = self._poses[:, :2]
         if self.contract is not None:
-            self.contract.on_step(self.t, ids, self._poses[:, :2], radii)
-        return self.metrics.update(
-            self.t, ids, [s.kind for s in self._specs], self._poses[:, :2], self._velocities,
-            radii, self.smap,
-        )
+            self.contract.on_step(self.t, self._ids, pos, self._radii)
+        return self.metrics.update(self.t, self._ids, self._kinds, pos, self._velocities,
+                                   self._radii, self.smap)
 
     def on_plan(self, robot_id: str, plan: ContractPlan) -> None:
         """A robot's agent adopted ``plan`` now (the contract is checked from the next step).
@@ -375,26 +395,21 @@ class World:
     def scans(self, robot_ids: Sequence[str]) -> np.ndarray:
         """(R, B) float32 ranges (m, REP-117) of the given robots at the current poses."""
         idx = np.array([self._index(r) for r in robot_ids], dtype=np.int64)
-        discs = np.column_stack([self._poses[:, :2], [s.radius for s in self._specs]])
-        return cast_scans(
-            self._poses[idx].reshape(-1, 3),
-            self.lidar,
-            discs.reshape(-1, 3),
-            idx,
-            self.smap,
-            self._rng,
-        )
+        discs = np.empty((len(self._specs), 3))
+        discs[:, :2] = self._poses[:, :2]
+        discs[:, 2] = self._radii
+        return cast_scans(self._poses[idx], self.lidar, discs, idx, self.smap, self._rng)
 
     def snapshot(self) -> WorldSnapshot:
         return WorldSnapshot(
             t=self.t,
-            ids=tuple(self.ids),
-            kinds=tuple(s.kind for s in self._specs),
+            ids=self._ids,
+            kinds=self._kinds,
             poses=self._poses.copy(),
             velocities=self._velocities.copy(),
             speeds=self._speeds.copy(),
             omegas=self._omegas.copy(),
-            radii=np.array([s.radius for s in self._specs], dtype=np.float64),
+            radii=self._radii.copy(),
         )
 
     def all_arrived(self) -> bool:
