@@ -35,83 +35,27 @@ import heapq
 import math
 import numbers
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
-from typing import Literal, Protocol
+from dataclasses import replace
 
 import numpy as np
 
+from sim_world.contract_types import (
+    KINDS,
+    MAX_LISTED_EVENTS,
+    MODES,
+    STATUSES,
+    ContractEvent,
+    PlanLike,
+    PlanRecord,
+    ViolationKind,
+    all_finite,
+    event_dict,
+    finite,
+)
 from sim_world.errors import InvalidInputError, WorldConfigError
 from sim_world.geometry import StaticMap, disc_clearance_to_map
 
 __all__ = ["KINDS", "MAX_LISTED_EVENTS", "ContractEvent", "ContractMonitor", "PlanLike"]
-
-ViolationKind = Literal["left_set", "body_entered", "static_overlap", "moved_while_holding"]
-KINDS: tuple[ViolationKind, ...] = (
-    "left_set", "body_entered", "static_overlap", "moved_while_holding")
-#: events listed in :meth:`ContractMonitor.summary` (counts are always complete)
-MAX_LISTED_EVENTS = 100
-_STATUSES = frozenset({"ok", "latched", "holding", "margin_relaxed", "stalled"})
-_MODES = frozenset({"forward", "reverse"})
-
-
-class PlanLike(Protocol):
-    """What the monitor reads from a plan; ``schemas.messages.PlanInfo`` satisfies it."""
-
-    @property
-    def stamp(self) -> float: ...
-    @property
-    def seq(self) -> int: ...
-    @property
-    def waypoint_x(self) -> float: ...
-    @property
-    def waypoint_y(self) -> float: ...
-    @property
-    def radius(self) -> float: ...
-    @property
-    def mode(self) -> str: ...
-    @property
-    def status(self) -> str: ...
-
-
-@dataclass(frozen=True)
-class ContractEvent:
-    """One violation of one plan. Lengths m (depth > 0 is how far past the boundary), times s.
-
-    ``other_id`` is the intruding body for ``body_entered``, None otherwise. ``t_adopt`` is the
-    caller's adoption time, ``plan_stamp`` the scan stamp the plan answered.
-    """
-
-    robot_id: str
-    kind: ViolationKind
-    other_id: str | None
-    depth_m: float
-    t_worst: float
-    first_depth_m: float
-    t_first: float
-    plan_seq: int
-    plan_stamp: float
-    t_adopt: float
-    mode: str
-    status: str
-    waypoint: tuple[float, float]
-    radius_m: float
-
-
-@dataclass(slots=True)
-class _Plan:
-    robot_id: str
-    seq: int
-    stamp: float
-    w: tuple[float, float]
-    radius: float
-    mode: str
-    status: str
-    t_adopt: float
-    number: int = -1  # order of acceptance, identifies the plan in event keys
-    slot: int = -1
-    self_open: bool = False
-    body_open: bool = False
-
 
 class ContractMonitor:
     """Checks every adopted plan of every robot at every physics step (whole-fleet arrays).
@@ -124,9 +68,9 @@ class ContractMonitor:
 
     def __init__(self, horizon_s: float, tolerance_m: float,
                  static_map: StaticMap | None = None) -> None:
-        if not (_finite(horizon_s) and horizon_s > 0.0):
+        if not (finite(horizon_s) and horizon_s > 0.0):
             raise WorldConfigError(f"contract horizon_s must be finite and > 0, got {horizon_s!r}")
-        if not (_finite(tolerance_m) and tolerance_m >= 0.0):
+        if not (finite(tolerance_m) and tolerance_m >= 0.0):
             raise WorldConfigError(f"contract tolerance_m must be finite and >= 0, got "
                                    f"{tolerance_m!r}")
         if static_map is not None and not isinstance(static_map, StaticMap):
@@ -137,9 +81,9 @@ class ContractMonitor:
         self.static_map = static_map
         # accepted, not yet adopted, all robots: (t_adopt, number, plan); t_adopt never
         # decreases per robot and number always grows, so each robot's plans pop in order
-        self._pending: list[tuple[float, int, _Plan]] = []
-        self._newest: dict[str, _Plan] = {}  # newest accepted plan per robot
-        self._current: dict[str, _Plan] = {}  # the plan whose self window is open
+        self._pending: list[tuple[float, int, PlanRecord]] = []
+        self._newest: dict[str, PlanRecord] = {}  # newest accepted plan per robot
+        self._current: dict[str, PlanRecord] = {}  # the plan whose self window is open
         self._last: dict[str, tuple[float, int]] = {}  # (stamp, seq) of the newest accepted
         self._radius: dict[str, float] = {}  # last true radius seen per body
         self._due_adopt = math.inf  # earliest pending t_adopt
@@ -152,7 +96,7 @@ class ContractMonitor:
         self._records: dict[tuple[int, str, str | None], ContractEvent] = {}
         # per-slot arrays (capacity grows by doubling); free slots are inert:
         # in = -inf (no body can be inside), bound = +inf (no position is outside)
-        self._slots: list[_Plan | None] = []
+        self._slots: list[PlanRecord | None] = []
         self._free: list[int] = []
         # points are complex x + iy (m): one |z - w| per pair instead of five float ops
         self._w = np.empty(0, dtype=np.complex128)  # W
@@ -167,7 +111,10 @@ class ContractMonitor:
         self._own = np.empty(0, dtype=np.int64)  # owner's row in the current ids (0: absent)
         self._excl = np.empty(0)  # +inf where the owner is present (subtracted), else 0
         self._ebound = np.empty(0)  # bound where the owner is present, +inf elsewhere
-        self._slot_index = np.empty(0, dtype=np.int64)  # arange(N)
+        # (N, K) R0 + r_body + r_j, -inf on each slot's owner: rebuilt (None) whenever a slot,
+        # an owner or the radii change, which is rarer than steps
+        self._base: np.ndarray | None = None
+        self._base_r: np.ndarray | None = None  # the radii it was built from
 
     # ------------------------------------------------------------------ plans
 
@@ -182,10 +129,10 @@ class ContractMonitor:
         if not (isinstance(robot_id, str) and robot_id):
             raise InvalidInputError(f"robot_id must be a non-empty string, got {robot_id!r}")
         nums = (plan.stamp, plan.waypoint_x, plan.waypoint_y, plan.radius, t_adopt)
-        if not _all_finite(nums):
+        if not all_finite(nums):
             raise InvalidInputError(f"plan of {robot_id!r}: stamp, waypoint, radius and "
                                     f"t_adopt must be finite numbers, got {nums!r}")
-        if (plan.radius < 0.0 or plan.status not in _STATUSES or plan.mode not in _MODES
+        if (plan.radius < 0.0 or plan.status not in STATUSES or plan.mode not in MODES
                 or not isinstance(plan.seq, numbers.Integral)):
             raise InvalidInputError(f"plan of {robot_id!r}: radius {plan.radius!r} < 0, seq "
                                     f"{plan.seq!r} not an integer, or unknown status "
@@ -200,9 +147,10 @@ class ContractMonitor:
         if previous is not None:  # a robot adopts its plans in order: never before the last
             t_adopt = max(t_adopt, previous.t_adopt)
         self._last[robot_id] = key
-        new = _Plan(robot_id, key[1], key[0], (float(plan.waypoint_x), float(plan.waypoint_y)),
-                    float(plan.radius), str(plan.mode), str(plan.status), t_adopt,
-                    number=self._n_accepted)
+        new = PlanRecord(robot_id, key[1], key[0],
+                         (float(plan.waypoint_x), float(plan.waypoint_y)),
+                         float(plan.radius), str(plan.mode), str(plan.status), t_adopt,
+                         number=self._n_accepted)
         self._newest[robot_id] = new
         heapq.heappush(self._pending, (t_adopt, new.number, new))
         self._n_accepted += 1
@@ -249,7 +197,7 @@ class ContractMonitor:
             raise InvalidInputError(f"{k} ids need positions (K, 2) and radii (K,), got "
                                     f"{p.shape} and {r.shape}")
         key = ids if isinstance(ids, tuple) else tuple(ids)
-        if key != self._ids:
+        if key is not self._ids and key != self._ids:
             self._ids = key
             self._index = {b: i for i, b in enumerate(key)}
             self._radius.update(zip(key, r.tolist(), strict=True))  # radii are fixed per body
@@ -264,8 +212,7 @@ class ContractMonitor:
         tol = self.tolerance_m
         # R0 + r_body - (|p_j - W| - r_j), (N, K)
         depth = np.abs(z - self._w_col)
-        np.subtract(self._in_col + r, depth, out=depth)
-        depth[self._slot_index, self._own] -= self._excl  # never an intruder in its own set
+        np.subtract(self._depth_base(radii, r), depth, out=depth)
         out = np.abs(z[self._own] - self._c) - self._ebound  # (N,)
         if depth.max() > tol:
             for s, j in zip(*np.nonzero(depth > tol), strict=True):
@@ -304,14 +251,14 @@ class ContractMonitor:
             "by_kind": {kind: sum(e.kind == kind for e in events) for kind in KINDS},
             "by_status": by_status,
             "worst_m": worst.depth_m if worst is not None else 0.0,
-            "worst": _event_dict(worst) if worst is not None else None,
+            "worst": event_dict(worst) if worst is not None else None,
             "plans_checked": self._n_checked,
             "plans_ignored": self._n_ignored,
             "plans_unchecked": self._n_unchecked,
             "adopt_offset_max_m": self._adopt_offset,
             "horizon_s": self.horizon_s,
             "tolerance_m": self.tolerance_m,
-            "events": [_event_dict(e) for e in events[:MAX_LISTED_EVENTS]],
+            "events": [event_dict(e) for e in events[:MAX_LISTED_EVENTS]],
         }
 
     # ------------------------------------------------------------------ internals
@@ -322,6 +269,7 @@ class ContractMonitor:
             for s in np.flatnonzero(t > self._end):
                 plan = self._slots[s]
                 self._in[s], self._end[s] = -np.inf, np.inf
+                self._base = None
                 if plan is not None:
                     plan.body_open = False
                     self._release(plan)
@@ -330,7 +278,7 @@ class ContractMonitor:
             self._adopt(heapq.heappop(pending)[2], t, z, r)
         self._refresh_due()
 
-    def _adopt(self, plan: _Plan, t: float, z: np.ndarray, r: np.ndarray) -> None:
+    def _adopt(self, plan: PlanRecord, t: float, z: np.ndarray, r: np.ndarray) -> None:
         old = self._current.pop(plan.robot_id, None)
         if old is not None:
             old.self_open = False
@@ -366,8 +314,26 @@ class ContractMonitor:
         plan.slot, plan.self_open, plan.body_open = slot, True, True
         self._slots[slot] = plan
         self._w[slot], self._in[slot], self._end[slot] = w, r_in, plan.t_adopt + self.horizon_s
+        self._base = None
         self._c[slot] = centre
         self._place(slot, row, bound)
+
+    def _depth_base(self, radii: object, r: np.ndarray) -> np.ndarray:
+        """R0 + r_body + r_j per (slot, body), -inf where the body is the slot's owner (never
+        an intruder in its own set): the same numbers as adding and then subtracting
+        ``_excl`` there. Reused while nothing changed (the same read-only radii object, as
+        the world passes, is trusted by identity)."""
+        base, old = self._base, self._base_r
+        if base is not None and old is not None and (
+                (old is radii and not old.flags.writeable)
+                or (old.shape == r.shape and np.array_equal(old, r))):
+            return base
+        base = self._in_col + r
+        base[np.arange(base.shape[0]), self._own] -= self._excl
+        self._base = base
+        self._base_r = radii if isinstance(radii, np.ndarray) and not radii.flags.writeable \
+            else r.copy()
+        return base
 
     def _grow(self) -> int:
         n = len(self._slots)
@@ -382,18 +348,19 @@ class ContractMonitor:
         self._own = np.concatenate([self._own, np.zeros(more, dtype=np.int64)])
         self._excl = np.concatenate([self._excl, np.zeros(more)])
         self._ebound = np.concatenate([self._ebound, np.full(more, np.inf)])
-        self._slot_index = np.arange(cap)
+        self._base = None
         self._w_col, self._in_col = self._w[:, None], self._in[:, None]  # (N, 1) views
         self._free.extend(range(cap - 1, n, -1))
         return n
 
-    def _release(self, plan: _Plan) -> None:
+    def _release(self, plan: PlanRecord) -> None:
         """Free a plan's slot once neither of its windows is open."""
         if plan.slot < 0 or plan.self_open or plan.body_open:
             return
         s = plan.slot
         self._slots[s] = None
         self._in[s], self._end[s] = -np.inf, np.inf
+        self._base = None
         self._place(s, None, np.inf)
         self._free.append(s)
         plan.slot = -1
@@ -405,12 +372,13 @@ class ContractMonitor:
     def _place(self, s: int, row: int | None, bound: float) -> None:
         """Slot s's owner row (None: absent from the current ids) and self-check bound."""
         self._bound[s] = bound
+        self._base = None
         if row is None:
             self._own[s], self._excl[s], self._ebound[s] = 0, 0.0, np.inf
         else:
             self._own[s], self._excl[s], self._ebound[s] = row, np.inf, bound
 
-    def _note(self, plan: _Plan, kind: ViolationKind, other: str | None, depth: float,
+    def _note(self, plan: PlanRecord, kind: ViolationKind, other: str | None, depth: float,
               t: float) -> None:
         key = (plan.number, kind, other)
         old = self._records.get(key)
@@ -420,22 +388,3 @@ class ContractMonitor:
                 plan.t_adopt, plan.mode, plan.status, plan.w, plan.radius)
         elif depth > old.depth_m:
             self._records[key] = replace(old, depth_m=depth, t_worst=t)
-
-
-def _all_finite(xs: tuple[object, ...]) -> bool:
-    """Every entry a finite real number (one C loop: this runs for every plan)."""
-    try:
-        return all(map(math.isfinite, xs))  # type: ignore[arg-type]
-    except TypeError:  # a str, None, ...
-        return False
-
-
-def _finite(x: object) -> bool:
-    """A finite real number (a plain float first: the ABC check is slow on the plan path)."""
-    return (type(x) is float or isinstance(x, numbers.Real)) and math.isfinite(x)  # type: ignore[arg-type]
-
-
-def _event_dict(e: ContractEvent) -> dict:
-    d = asdict(e)
-    d["waypoint"] = list(e.waypoint)
-    return d

@@ -148,6 +148,10 @@ class MetricsAccumulator:
         self._path = np.empty(0)  # m
         self._s0 = np.empty((0, 2))  # older of the last two curvature samples (m), NaN: none
         self._s1 = np.empty((0, 2))  # newest curvature sample (m), NaN: none
+        # s1 - s0 and its length (m), kept from the sample that made s1: the same numbers
+        # as recomputing them, one subtraction and one hypot fewer per sample
+        self._ba = np.empty((0, 2))
+        self._ab = np.empty(0)
         self._curv_weighted = np.empty(0)  # sum of kappa * arc length it stands for
         self._curv_weight = np.empty(0)  # m
         self._reached_at = np.empty(0)  # s, NaN: not yet
@@ -179,6 +183,8 @@ class MetricsAccumulator:
         self._path = np.append(self._path, 0.0)
         self._s0 = np.vstack([self._s0, nan2])
         self._s1 = np.vstack([self._s1, nan2])
+        self._ba = np.vstack([self._ba, nan2])
+        self._ab = np.append(self._ab, np.nan)
         self._curv_weighted = np.append(self._curv_weighted, 0.0)
         self._curv_weight = np.append(self._curv_weight, 0.0)
         self._reached_at = np.append(self._reached_at, np.nan)
@@ -311,14 +317,14 @@ class MetricsAccumulator:
             rows, pos_g = np.arange(self._path.size)[rows][going], pos[going]
         else:
             pos_g = pos
-        last = self._last[rows]
-        step = np.hypot(pos_g[:, 0] - last[:, 0], pos_g[:, 1] - last[:, 1])
+        d = pos_g - self._last[rows]
+        step = np.hypot(d[:, 0], d[:, 1])
         if self._n_unseen:  # no previous position: nothing travelled
             step[np.isnan(step)] = 0.0
         self._path[rows] += step  # adding 0.0 keeps the sum bit for bit
         self._sample_curvature(rows, pos_g)
-        goal = self._goal[rows]
-        there = np.hypot(pos_g[:, 0] - goal[:, 0], pos_g[:, 1] - goal[:, 1]) <= self._tol[rows]
+        d = pos_g - self._goal[rows]
+        there = np.hypot(d[:, 0], d[:, 1]) <= self._tol[rows]
         if there.any():
             self._reached_at[np.arange(self._path.size)[rows][there]] = t
             self._n_reached = int(np.count_nonzero(~np.isnan(self._reached_at)))
@@ -327,27 +333,30 @@ class MetricsAccumulator:
             self._n_unseen = int(np.count_nonzero(np.isnan(self._last[:, 0])))
 
     def _sample_curvature(self, rows: _Index, pos: np.ndarray) -> None:
-        s1 = self._s1[rows]
-        moved = np.hypot(pos[:, 0] - s1[:, 0], pos[:, 1] - s1[:, 1])
-        take = ~(moved < CURVATURE_SAMPLE_M)  # NaN: no sample yet, take this one
+        cb = pos - self._s1[rows]
+        bc = np.hypot(cb[:, 0], cb[:, 1])  # how far from the newest sample
+        take = ~(bc < CURVATURE_SAMPLE_M)  # NaN: no sample yet, take this one
         if not take.any():
             return
         if not take.all():
-            rows, pos, s1 = np.arange(self._path.size)[rows][take], pos[take], s1[take]
-        s0 = self._s0[rows]
-        ba, cb, ca = s1 - s0, pos - s1, pos - s0  # NaN rows: fewer than two earlier samples
-        ab, bc, ac = (np.hypot(x[:, 0], x[:, 1]) for x in (ba, cb, ca))
+            rows = np.arange(self._path.size)[rows][take]
+            pos, cb, bc = pos[take], cb[take], bc[take]
+        # NaN rows: fewer than two earlier samples
+        ba, ab = self._ba[rows], self._ab[rows]
+        ca = pos - self._s0[rows]
+        ac = np.hypot(ca[:, 0], ca[:, 1])
         cross = np.abs(ba[:, 0] * cb[:, 1] - ba[:, 1] * cb[:, 0])
         # Menger curvature 4*area/(|ab||bc||ca|); ac > 0 because ab, bc >= 1 cm unless folded
-        # back onto the first sample
-        with np.errstate(divide="ignore", invalid="ignore"):
-            kappa = np.where(ac > 0.0, 2.0 * cross / (ab * bc * ac), 0.0)
+        # back onto the first sample (divided only there: no warnings to silence)
+        kappa = np.divide(2.0 * cross, ab * bc * ac, out=np.zeros(ac.size), where=ac > 0.0)
         weight = 0.5 * (ab + bc)
         full = ~np.isnan(weight)  # three samples: a curvature value (adding 0.0 changes nothing)
         self._curv_weighted[rows] += np.where(full, kappa * weight, 0.0)
         self._curv_weight[rows] += np.where(full, weight, 0.0)
-        self._s0[rows] = s1
+        self._s0[rows] = self._s1[rows]
         self._s1[rows] = pos
+        self._ba[rows] = cb
+        self._ab[rows] = bc
 
     def _contacts(
         self,
