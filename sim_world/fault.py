@@ -21,10 +21,23 @@ import numpy as np
 
 from sim_world.errors import InvalidInputError
 
-__all__ = ["APPROACH_EPS", "ContactLog", "HumanRecord", "robot_at_fault"]
+__all__ = ["APPROACH_EPS", "STATIC", "CollisionEvent", "ContactLog", "HumanRecord",
+           "new_contacts", "robot_at_fault"]
 
+#: the ``b`` id of a contact with the static map
+STATIC = "static"
 #: m/s: a robot creeping toward a person slower than this is standing (noise-level commands)
 APPROACH_EPS = 0.01
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """A new contact: time (s), the two ids (``b`` may be ``"static"``), relative speed (m/s)."""
+
+    t: float
+    a: str
+    b: str
+    relative_speed: float
 
 
 def robot_at_fault(
@@ -58,6 +71,53 @@ def robot_at_fault(
     closing = np.einsum("ij,ij->i", vr - vo, n)
     moving = np.hypot(vr[:, 0], vr[:, 1]) > approach_eps
     return np.where(dist > 0.0, (toward > approach_eps) & (closing > 0.0), moving)
+
+
+def new_contacts(
+    t: float,
+    ids: Sequence[str],
+    rows: np.ndarray,
+    tracked: np.ndarray,
+    keep: np.ndarray,
+    pair: np.ndarray | None,
+    static: np.ndarray | None,
+    v: np.ndarray,
+    active: set[tuple[str, str]],
+) -> tuple[set[tuple[str, str]], list[CollisionEvent]]:
+    """The contacts at one instant, and those of them not in ``active`` (the previous ones).
+
+    rows (J,): the bodies of the tracked robots among the K of ``ids``; tracked (K,) bool;
+    keep (J, K): the pairs looked at (robot pairs once, from the lower index); pair (J, K) and
+    static (J,): clearances (m), None where known to be positive; v (K, 2) m/s. Contacts
+    with the map are keyed (robot, STATIC), robot pairs sorted, robot-human (robot, human).
+    """
+    hit_static = static < 0.0 if static is not None else None
+    touching = pair < 0.0 if pair is not None else None
+    if not ((hit_static is not None and hit_static.any())
+            or (touching is not None and touching.any())):
+        return set(), []
+    if hit_static is None:
+        hit_static = np.zeros(rows.size, dtype=bool)
+    if touching is None:
+        touching = np.zeros(keep.shape, dtype=bool)
+    touching &= keep
+    now: set[tuple[str, str]] = set()
+    new: list[CollisionEvent] = []
+    for row in np.flatnonzero(hit_static | touching.any(axis=1)):
+        i = rows[row]
+        a = ids[i]
+        if hit_static[row]:
+            key = (a, STATIC)
+            now.add(key)
+            if key not in active:
+                new.append(CollisionEvent(t, a, STATIC, float(np.hypot(*v[i]))))
+        for j in np.flatnonzero(touching[row]):
+            key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
+            now.add(key)
+            if key not in active:
+                rel = float(np.hypot(*(v[i] - v[j])))
+                new.append(CollisionEvent(t, key[0], key[1], rel))
+    return now, new
 
 
 @dataclass

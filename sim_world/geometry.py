@@ -5,6 +5,7 @@ All lengths are metres, in the world frame (REP-103: x forward/east, y left/nort
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -12,10 +13,16 @@ import numpy as np
 
 from sim_world.errors import InvalidInputError, WorldConfigError
 
+_SPAWN_TRIES = 512  # random candidates tried by free_spawn_pose
+
 __all__ = [
     "StaticMap",
+    "as_complex",
     "disc_clearance_to_map",
+    "free_spawn_pose",
     "make_static_map",
+    "pair_clearance_rows",
+    "pairwise_clearance",
     "point_segment_distance",
 ]
 
@@ -111,6 +118,84 @@ def disc_clearance_to_map(positions: np.ndarray, radii: np.ndarray, smap: Static
         return np.full(p.shape[0], np.inf)
     best = parts[0] if len(parts) == 1 else np.minimum(parts[0], parts[1])
     return best - r
+
+
+def pairwise_clearance(positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Surface-to-surface distances (centre distance minus both radii).
+
+    positions: (K, 2) m; radii: (K,) m. Returns (K, K) m with +inf on the diagonal.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    r = np.asarray(radii, dtype=np.float64).reshape(-1)
+    if p.ndim != 2 or p.shape[1] != 2 or r.shape[0] != p.shape[0]:
+        raise InvalidInputError(
+            f"positions (K, 2) and radii (K,) expected, got {p.shape}, {r.shape}"
+        )
+    dx = p[:, None, 0] - p[None, :, 0]
+    dy = p[:, None, 1] - p[None, :, 1]
+    # sqrt of squares, not hypot (several times faster); squares keep it exactly symmetric
+    dx *= dx
+    dy *= dy
+    dx += dy
+    out = np.sqrt(dx, out=dx)
+    out -= r[:, None] + r[None, :]  # grouped so that out is exactly symmetric
+    np.fill_diagonal(out, np.inf)
+    return out
+
+
+def pair_clearance_rows(rows: np.ndarray, p: np.ndarray, sums: np.ndarray) -> np.ndarray:
+    """:func:`pairwise_clearance` restricted to some rows, with the radius sums given.
+
+    rows (J, 2), p (K, 2) m; sums (J, K) m (-inf on a row's own column). Elementwise the same
+    operations as :func:`pairwise_clearance`, so every entry is bit for bit its entry.
+    """
+    dx = rows[:, None, 0] - p[None, :, 0]
+    dy = rows[:, None, 1] - p[None, :, 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    out = np.sqrt(dx, out=dx)
+    out -= sums  # x - (-inf) = +inf, as fill_diagonal(inf) after subtracting the radii
+    return out
+
+
+def as_complex(p: np.ndarray) -> np.ndarray:
+    """(K, 2) float64 points as (K,) complex x + iy (a view when the rows allow one)."""
+    if p.strides[1] == p.itemsize:
+        return p.view(np.complex128)[:, 0]
+    return np.ascontiguousarray(p).view(np.complex128)[:, 0]
+
+
+def free_spawn_pose(smap: StaticMap, positions: np.ndarray, radii: np.ndarray, radius: float,
+                    rng: np.random.Generator) -> tuple[float, float, float]:
+    """A free pose (x m, y m, yaw rad) for a disc of ``radius`` m in the band within 4 radii
+    of the bounds, facing the centre: clear of every disc (positions (K, 2), radii (K,) m)
+    and static obstacle by at least one radius. Raises WorldConfigError when none is found
+    among ``_SPAWN_TRIES`` random candidates."""
+    xmin, ymin, xmax, ymax = smap.bounds
+    band = 4.0 * radius
+    lo = np.array([xmin + 1.5 * radius, ymin + 1.5 * radius])
+    hi = np.array([xmax - 1.5 * radius, ymax - 1.5 * radius])
+    if np.any(hi <= lo):
+        raise WorldConfigError(f"world too small to spawn a body of radius {radius}")
+    cand = lo + rng.random((_SPAWN_TRIES, 2)) * (hi - lo)
+    edge = np.minimum.reduce(
+        [cand[:, 0] - xmin, xmax - cand[:, 0], cand[:, 1] - ymin, ymax - cand[:, 1]]
+    )
+    ok = edge <= band
+    ok &= disc_clearance_to_map(cand, np.full(len(cand), radius), smap) >= radius
+    if len(radii):
+        gap = np.hypot(
+            cand[:, None, 0] - positions[None, :, 0],
+            cand[:, None, 1] - positions[None, :, 1],
+        )
+        ok &= np.all(gap - radii[None, :] - radius >= radius, axis=1)
+    good = np.flatnonzero(ok)
+    if good.size == 0:
+        raise WorldConfigError(f"no free spawn spot for radius {radius}")
+    x, y = cand[good[0]]
+    cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
+    return float(x), float(y), math.atan2(cy - y, cx - x)
 
 
 def _as_points(points: np.ndarray) -> np.ndarray:

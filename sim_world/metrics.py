@@ -9,48 +9,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_world.errors import InvalidInputError, UnknownBodyError
-from sim_world.fault import ContactLog
-from sim_world.geometry import StaticMap, disc_clearance_to_map
+from sim_world.fault import STATIC, CollisionEvent, ContactLog, new_contacts
+from sim_world.geometry import (
+    StaticMap,
+    as_complex,
+    disc_clearance_to_map,
+    pair_clearance_rows,
+    pairwise_clearance,
+)
 
 __all__ = ["STATIC", "CollisionEvent", "MetricsAccumulator", "pairwise_clearance"]
 
-#: the ``b`` id of a contact with the static map
-STATIC = "static"
 #: path is sampled for curvature every this much travel (m), so jitter is not curvature
 CURVATURE_SAMPLE_M = 0.01
-
-
-def pairwise_clearance(positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Surface-to-surface distances (centre distance minus both radii).
-
-    positions: (K, 2) m; radii: (K,) m. Returns (K, K) m with +inf on the diagonal.
-    """
-    p = np.asarray(positions, dtype=np.float64)
-    r = np.asarray(radii, dtype=np.float64).reshape(-1)
-    if p.ndim != 2 or p.shape[1] != 2 or r.shape[0] != p.shape[0]:
-        raise InvalidInputError(
-            f"positions (K, 2) and radii (K,) expected, got {p.shape}, {r.shape}"
-        )
-    dx = p[:, None, 0] - p[None, :, 0]
-    dy = p[:, None, 1] - p[None, :, 1]
-    # sqrt of squares, not hypot (several times faster); squares keep it exactly symmetric
-    dx *= dx
-    dy *= dy
-    dx += dy
-    out = np.sqrt(dx, out=dx)
-    out -= r[:, None] + r[None, :]  # grouped so that out is exactly symmetric
-    np.fill_diagonal(out, np.inf)
-    return out
-
-
-@dataclass(frozen=True)
-class CollisionEvent:
-    """A new contact: time (s), the two ids (``b`` may be ``"static"``), relative speed (m/s)."""
-
-    t: float
-    a: str
-    b: str
-    relative_speed: float
 
 
 _Index = np.ndarray | slice  # track rows or body indices; a slice when contiguous
@@ -93,29 +64,6 @@ def _as_slice(index: np.ndarray) -> _Index:
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0]) + index.size)
     return index
-
-
-def _pair_rows(rows: np.ndarray, p: np.ndarray, sums: np.ndarray) -> np.ndarray:
-    """:func:`pairwise_clearance` restricted to some rows, with the radius sums given.
-
-    rows (J, 2), p (K, 2) m; sums (J, K) m (-inf on a row's own column). Elementwise the same
-    operations as :func:`pairwise_clearance`, so every entry is bit for bit its entry.
-    """
-    dx = rows[:, None, 0] - p[None, :, 0]
-    dy = rows[:, None, 1] - p[None, :, 1]
-    dx *= dx
-    dy *= dy
-    dx += dy
-    out = np.sqrt(dx, out=dx)
-    out -= sums  # x - (-inf) = +inf, as fill_diagonal(inf) after subtracting the radii
-    return out
-
-
-def _complex(p: np.ndarray) -> np.ndarray:
-    """(K, 2) float64 points as (K,) complex x + iy (a view when the rows allow one)."""
-    if p.strides[1] == p.itemsize:
-        return p.view(np.complex128)[:, 0]
-    return np.ascontiguousarray(p).view(np.complex128)[:, 0]
 
 
 class MetricsAccumulator:
@@ -273,7 +221,7 @@ class MetricsAccumulator:
         clearance is at least m_i - d_i - max_j d_j (bodies), m_i - d_i (map). The minima, the
         contacts and everything reported are exactly those of computing it every step.
         """
-        z = _complex(p)
+        z = as_complex(p)
         pb = p[lay.body]
         pair = static = None
         d_p = None
@@ -289,7 +237,7 @@ class MetricsAccumulator:
         mc = self._min_clearance
         rows = lay.rows
         if not pair_known:
-            pair = _pair_rows(pb, p, lay.sums)
+            pair = pair_clearance_rows(pb, p, lay.sums)
             pmin = pair.min(axis=1)
         if not static_known:
             static = disc_clearance_to_map(pb, lay.r_body, smap)
@@ -308,7 +256,11 @@ class MetricsAccumulator:
                     self._pair_bound = _Bound(lay, smap, z0, pmin - floor - slack)
                 if static is not None:
                     self._static_bound = _Bound(lay, smap, z0, static - floor - slack)
-        return self._contacts(t, ids, lay, pair, static, v)
+        # a pair that is not in contact now (separated or gone) may collide anew later
+        self._active, new = new_contacts(t, ids, lay.body_idx, lay.tracked, lay.keep, pair,
+                                         static, v, self._active)
+        self._events.extend(new)
+        return new
 
     def _advance_paths(self, t: float, rows: _Index, pos: np.ndarray) -> None:
         """Path length, curvature samples and arrival of the robots in ``rows`` (J,) at pos."""
@@ -357,51 +309,6 @@ class MetricsAccumulator:
         self._s1[rows] = pos
         self._ba[rows] = cb
         self._ab[rows] = bc
-
-    def _contacts(
-        self,
-        t: float,
-        ids: Sequence[str],
-        lay: _Layout,
-        pair: np.ndarray | None,
-        static: np.ndarray | None,
-        v: np.ndarray,
-    ) -> list[CollisionEvent]:
-        """New contacts from the tracked rows' clearances (None: known to be all positive)."""
-        hit_static = static < 0.0 if static is not None else None
-        touching = pair < 0.0 if pair is not None else None
-        if not ((hit_static is not None and hit_static.any())
-                or (touching is not None and touching.any())):
-            self._active = set()
-            return []
-        j_rows, k = lay.count, lay.tracked.size
-        if hit_static is None:
-            hit_static = np.zeros(j_rows, dtype=bool)
-        if touching is None:
-            touching = np.zeros((j_rows, k), dtype=bool)
-        # robot-robot pairs once (i < j); robot-human pairs from the robot's side
-        touching &= lay.keep
-        tracked = lay.tracked
-        now: set[tuple[str, str]] = set()
-        new: list[CollisionEvent] = []
-        for row in np.flatnonzero(hit_static | touching.any(axis=1)):
-            i = lay.body_idx[row]
-            a = ids[i]
-            if hit_static[row]:
-                key = (a, STATIC)
-                now.add(key)
-                if key not in self._active:
-                    new.append(CollisionEvent(t, a, STATIC, float(np.hypot(*v[i]))))
-            for j in np.flatnonzero(touching[row]):
-                key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
-                now.add(key)
-                if key not in self._active:
-                    rel = float(np.hypot(*(v[i] - v[j])))
-                    new.append(CollisionEvent(t, key[0], key[1], rel))
-        # a pair that is not in contact now (separated or gone) may collide anew later
-        self._active = now
-        self._events.extend(new)
-        return new
 
     def to_dict(self, planner: dict, messages: dict) -> dict:
         """The metrics.json document of DESIGN.md (infinite clearances become None)."""

@@ -19,7 +19,7 @@ import numpy as np
 from sim_world.contract import ContractMonitor
 from sim_world.contract import PlanLike as ContractPlan
 from sim_world.errors import DuplicateBodyError, SimError, UnknownBodyError, WorldConfigError
-from sim_world.geometry import StaticMap, disc_clearance_to_map
+from sim_world.geometry import StaticMap, disc_clearance_to_map, free_spawn_pose
 from sim_world.humans import WaypointWalker, waypoint_velocity
 from sim_world.lidar import LidarSpec, cast_scans
 from sim_world.metrics import CollisionEvent, MetricsAccumulator
@@ -29,7 +29,6 @@ from sim_world.social import Discs, make_social_force
 __all__ = ["BodySpec", "World", "WorldSnapshot"]
 
 BodyKind = Literal["robot", "human"]
-_SPAWN_TRIES = 512
 #: m: a social walker takes its next waypoint within max(this, its radius) of the current one
 SOCIAL_REACH_M = 0.3
 #: m/s: below this a social walker keeps its heading (no yaw jitter when standing)
@@ -137,15 +136,14 @@ class World:
         self._walker_index: dict[str, int] = {}
         self._scan_phase: dict[str, float] = {}
         self._social_step = make_social_force()
-        # cached per set of bodies (rebuilt by add_body/remove_body, see _reindex): a step
-        # reads them instead of walking the specs
+        # per set of bodies, rebuilt by _reindex: ids, kinds, radii (m, read-only), the blind
+        # walkers' (row, spec), rows of the social walkers and of the others, their v_max
         self._ids: tuple[str, ...] = ()
         self._kinds: tuple[str, ...] = ()
-        self._radii = np.empty(0)  # (K,) m, read-only
-        self._walkers: list[tuple[int, BodySpec]] = []  # (row, spec) of the blind walkers
-        self._social_idx = np.empty(0, dtype=np.int64)  # rows of the social walkers
-        self._others_idx = np.empty(0, dtype=np.int64)  # rows of every other body
-        self._social_v_max = np.empty(0)  # m/s, per social walker
+        self._radii = np.empty(0)
+        self._walkers: list[tuple[int, BodySpec]] = []
+        self._social_idx = self._others_idx = np.empty(0, dtype=np.int64)
+        self._social_v_max = np.empty(0)
         self.metrics = MetricsAccumulator([], np.empty((0, 2)), np.empty(0), scenario_name, seed)
         #: the invariant-set contract checked on ground truth; plans come from the node
         self.contract = contract
@@ -235,31 +233,7 @@ class World:
         Free means clear of every body and static obstacle by at least one radius.
         Raises WorldConfigError when no spot is found.
         """
-        xmin, ymin, xmax, ymax = self.smap.bounds
-        band = 4.0 * radius
-        lo = np.array([xmin + 1.5 * radius, ymin + 1.5 * radius])
-        hi = np.array([xmax - 1.5 * radius, ymax - 1.5 * radius])
-        if np.any(hi <= lo):
-            raise WorldConfigError(f"world too small to spawn a body of radius {radius}")
-        cand = lo + rng.random((_SPAWN_TRIES, 2)) * (hi - lo)
-        edge = np.minimum.reduce(
-            [cand[:, 0] - xmin, xmax - cand[:, 0], cand[:, 1] - ymin, ymax - cand[:, 1]]
-        )
-        ok = edge <= band
-        ok &= disc_clearance_to_map(cand, np.full(len(cand), radius), self.smap) >= radius
-        if self._specs:
-            r = self._radii
-            gap = np.hypot(
-                cand[:, None, 0] - self._poses[None, :, 0],
-                cand[:, None, 1] - self._poses[None, :, 1],
-            )
-            ok &= np.all(gap - r[None, :] - radius >= radius, axis=1)
-        good = np.flatnonzero(ok)
-        if good.size == 0:
-            raise WorldConfigError(f"no free spawn spot for radius {radius}")
-        x, y = cand[good[0]]
-        cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
-        return float(x), float(y), math.atan2(cy - y, cx - x)
+        return free_spawn_pose(self.smap, self._poses[:, :2], self._radii, radius, rng)
 
     # ---------------------------------------------------------------- commands and stepping
 
@@ -283,13 +257,10 @@ class World:
         """Advance one physics step of dt; returns the collisions that started."""
         dt = self.dt
         fresh = (self.t - self._stamps) <= self.command_timeout_s
-        # (2, K): row 0 the speeds, row 1 the turn rates (stale commands are zero)
-        cmd = np.where(fresh, self._commands.T, 0.0)
-        speeds, omegas = cmd
+        speeds, omegas = np.where(fresh, self._commands.T, 0.0)  # stale commands are zero
         old = self._poses
         new = unicycle_kernel(old, speeds, omegas, dt)
-        # world velocity: speed along the new heading (filled in place, no stack)
-        vel = np.empty((len(speeds), 2))
+        vel = np.empty((len(speeds), 2))  # speed along the new heading, filled in place
         np.cos(new[:, 2], out=vel[:, 0])
         np.sin(new[:, 2], out=vel[:, 1])
         vel *= speeds[:, None]
@@ -354,9 +325,7 @@ class World:
         vel[idx] = v
 
     def _account(self) -> list[CollisionEvent]:
-        # the same tuple and array objects every step: the monitor and the metrics see
-        # unchanged layouts by identity
-        pos = self._poses[:, :2]
+        pos = self._poses[:, :2]  # ids, kinds, radii: the same objects, seen by identity
         if self.contract is not None:
             self.contract.on_step(self.t, self._ids, pos, self._radii)
         return self.metrics.update(self.t, self._ids, self._kinds, pos, self._velocities,
