@@ -21,10 +21,23 @@ import numpy as np
 
 from sim_world.errors import InvalidInputError
 
-__all__ = ["APPROACH_EPS", "ContactLog", "HumanRecord", "robot_at_fault"]
+__all__ = ["APPROACH_EPS", "STATIC", "CollisionEvent", "ContactLog", "HumanRecord",
+           "new_contacts", "robot_at_fault"]
 
+#: the ``b`` id of a contact with the static map
+STATIC = "static"
 #: m/s: a robot creeping toward a person slower than this is standing (noise-level commands)
 APPROACH_EPS = 0.01
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """A new contact: time (s), the two ids (``b`` may be ``"static"``), relative speed (m/s)."""
+
+    t: float
+    a: str
+    b: str
+    relative_speed: float
 
 
 def robot_at_fault(
@@ -58,6 +71,53 @@ def robot_at_fault(
     closing = np.einsum("ij,ij->i", vr - vo, n)
     moving = np.hypot(vr[:, 0], vr[:, 1]) > approach_eps
     return np.where(dist > 0.0, (toward > approach_eps) & (closing > 0.0), moving)
+
+
+def new_contacts(
+    t: float,
+    ids: Sequence[str],
+    rows: np.ndarray,
+    tracked: np.ndarray,
+    keep: np.ndarray,
+    pair: np.ndarray | None,
+    static: np.ndarray | None,
+    v: np.ndarray,
+    active: set[tuple[str, str]],
+) -> tuple[set[tuple[str, str]], list[CollisionEvent]]:
+    """The contacts at one instant, and those of them not in ``active`` (the previous ones).
+
+    rows (J,): the bodies of the tracked robots among the K of ``ids``; tracked (K,) bool;
+    keep (J, K): the pairs looked at (robot pairs once, from the lower index); pair (J, K) and
+    static (J,): clearances (m), None where known to be positive; v (K, 2) m/s. Contacts
+    with the map are keyed (robot, STATIC), robot pairs sorted, robot-human (robot, human).
+    """
+    hit_static = static < 0.0 if static is not None else None
+    touching = pair < 0.0 if pair is not None else None
+    if not ((hit_static is not None and hit_static.any())
+            or (touching is not None and touching.any())):
+        return set(), []
+    if hit_static is None:
+        hit_static = np.zeros(rows.size, dtype=bool)
+    if touching is None:
+        touching = np.zeros(keep.shape, dtype=bool)
+    touching &= keep
+    now: set[tuple[str, str]] = set()
+    new: list[CollisionEvent] = []
+    for row in np.flatnonzero(hit_static | touching.any(axis=1)):
+        i = rows[row]
+        a = ids[i]
+        if hit_static[row]:
+            key = (a, STATIC)
+            now.add(key)
+            if key not in active:
+                new.append(CollisionEvent(t, a, STATIC, float(np.hypot(*v[i]))))
+        for j in np.flatnonzero(touching[row]):
+            key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
+            now.add(key)
+            if key not in active:
+                rel = float(np.hypot(*(v[i] - v[j])))
+                new.append(CollisionEvent(t, key[0], key[1], rel))
+    return now, new
 
 
 @dataclass
@@ -98,6 +158,9 @@ class ContactLog:
     faults: list[bool] = field(default_factory=list)  # per contact, in event order
     humans: dict[str, HumanRecord] = field(default_factory=dict)
     _present: set[str] = field(default_factory=set)
+    #: (ids, kinds, human indices, robot indices) of the last layout seen
+    _layout: tuple[tuple[str, ...], tuple[str, ...], np.ndarray, np.ndarray] | None = field(
+        default=None, repr=False, compare=False)
 
     def update(
         self,
@@ -112,12 +175,12 @@ class ContactLog:
         """Account one instant. ids, kinds: (K,); positions, velocities (K, 2) m, m/s;
         radii (K,) m; contacts: the (a, b) id pairs of the contacts that started now, ``b``
         possibly a static-map tag (any id not among ``ids``)."""
+        human, robot = self._split(ids, kinds)
+        if not (human.size or self._present or contacts):
+            return  # nobody to follow, nobody who just left, nothing to label
         p = np.asarray(positions, dtype=np.float64)
         v = np.asarray(velocities, dtype=np.float64)
         r = np.asarray(radii, dtype=np.float64).reshape(-1)
-        kind = np.asarray(kinds)
-        human = np.flatnonzero(kind == "human")
-        robot = np.flatnonzero(kind == "robot")
         present = {ids[i] for i in human}
         for i in human:
             self._see(t, ids[i], float(p[i, 0]), float(p[i, 1]))
@@ -131,9 +194,26 @@ class ContactLog:
             for i, g in zip(human, gap.min(axis=1), strict=True):
                 rec = self.humans[ids[i]]
                 rec.min_clearance_to_robots_m = min(rec.min_clearance_to_robots_m, float(g))
-        index = {body: i for i, body in enumerate(ids)}
-        for a, b in contacts:
-            self._label(ids, index, kind, p, v, a, b)
+        if contacts:
+            index = {body: i for i, body in enumerate(ids)}
+            for a, b in contacts:
+                self._label(ids, index, kinds, p, v, a, b)
+
+    def _split(self, ids: Sequence[str], kinds: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the humans and of the robots among ``kinds``, cached per (ids, kinds):
+        the layout only changes when bodies come or go, and this runs every physics step."""
+        cached = self._layout
+        if cached is not None and (
+                (cached[0] is ids and cached[1] is kinds)
+                or (tuple(ids) == cached[0] and tuple(kinds) == cached[1])):
+            return cached[2], cached[3]
+        kind = np.asarray(kinds)
+        human = np.flatnonzero(kind == "human")
+        robot = np.flatnonzero(kind == "robot")
+        # ids and kinds are held as tuples, so later mutation of the caller's lists is seen
+        self._layout = (ids if isinstance(ids, tuple) else tuple(ids),
+                        kinds if isinstance(kinds, tuple) else tuple(kinds), human, robot)
+        return human, robot
 
     def _see(self, t: float, hid: str, x: float, y: float) -> None:
         rec = self.humans.get(hid)
@@ -144,7 +224,7 @@ class ContactLog:
         rec.last_xy = (x, y)
         rec.last_seen_s = t
 
-    def _label(self, ids: Sequence[str], index: dict[str, int], kind: np.ndarray,
+    def _label(self, ids: Sequence[str], index: dict[str, int], kind: Sequence[str],
                p: np.ndarray, v: np.ndarray, a: str, b: str) -> None:
         ia, ib = index.get(a), index.get(b)
         people = [i for i in (ia, ib) if i is not None and kind[i] == "human"]

@@ -9,62 +9,54 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_world.errors import InvalidInputError, UnknownBodyError
-from sim_world.fault import ContactLog
-from sim_world.geometry import StaticMap, disc_clearance_to_map
+from sim_world.fault import STATIC, CollisionEvent, ContactLog, new_contacts
+from sim_world.geometry import (
+    StaticMap,
+    as_complex,
+    disc_clearance_to_map,
+    pair_clearance_rows,
+    pairwise_clearance,
+)
 
 __all__ = ["STATIC", "CollisionEvent", "MetricsAccumulator", "pairwise_clearance"]
 
-#: the ``b`` id of a contact with the static map
-STATIC = "static"
 #: path is sampled for curvature every this much travel (m), so jitter is not curvature
 CURVATURE_SAMPLE_M = 0.01
 
 
-def pairwise_clearance(positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Surface-to-surface distances (centre distance minus both radii).
-
-    positions: (K, 2) m; radii: (K,) m. Returns (K, K) m with +inf on the diagonal.
-    """
-    p = np.asarray(positions, dtype=np.float64)
-    r = np.asarray(radii, dtype=np.float64).reshape(-1)
-    if p.ndim != 2 or p.shape[1] != 2 or r.shape[0] != p.shape[0]:
-        raise InvalidInputError(
-            f"positions (K, 2) and radii (K,) expected, got {p.shape}, {r.shape}"
-        )
-    dx = p[:, None, 0] - p[None, :, 0]
-    dy = p[:, None, 1] - p[None, :, 1]
-    # sqrt of squares, not hypot (several times faster); squares keep it exactly symmetric
-    dx *= dx
-    dy *= dy
-    dx += dy
-    out = np.sqrt(dx, out=dx)
-    out -= r[:, None] + r[None, :]  # grouped so that out is exactly symmetric
-    np.fill_diagonal(out, np.inf)
-    return out
-
-
-@dataclass(frozen=True)
-class CollisionEvent:
-    """A new contact: time (s), the two ids (``b`` may be ``"static"``), relative speed (m/s)."""
-
-    t: float
-    a: str
-    b: str
-    relative_speed: float
-
-
 _Index = np.ndarray | slice  # track rows or body indices; a slice when contiguous
+#: m per m of world scale: margin of the clearance bounds below over float rounding (which
+#: is ~1e-15 of the scale), so a skipped computation provably could not have changed anything
+_BOUND_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
 class _Layout:
-    """Where the tracked robots are among the bodies of an update (cached per ids, kinds)."""
+    """Where the tracked robots are among the bodies of an update, and what follows from the
+    radii alone (cached per ids, kinds and radii: they only change when bodies come or go)."""
 
     key: tuple[tuple[str, ...], tuple[str, ...]]
     body: _Index  # (J,) positions among the K bodies
     rows: _Index  # (J,) their track rows
     tracked: np.ndarray  # (K,) bool
     count: int
+    body_idx: np.ndarray  # (J,) body as an index array
+    radii: np.ndarray  # (K,) m, a private copy
+    r_body: np.ndarray  # (J,) m
+    sums: np.ndarray  # (J, K) r_i + r_j, -inf where j is i itself (clearance +inf there)
+    keep: np.ndarray  # (J, K) bool: pairs a contact is looked for in (robot pairs once)
+
+
+@dataclass(frozen=True)
+class _Bound:
+    """Positions at the last exact computation of one clearance kind, and per tracked robot
+    how far the bodies may move from them before that clearance could reach the robot's
+    running minimum (or 0: a contact). See :meth:`MetricsAccumulator._clearances`."""
+
+    layout: _Layout
+    smap: StaticMap
+    z0: np.ndarray  # (K,) complex x + iy (m)
+    lim: np.ndarray  # (J,) m, slack already subtracted
 
 
 def _as_slice(index: np.ndarray) -> _Index:
@@ -104,6 +96,10 @@ class MetricsAccumulator:
         self._path = np.empty(0)  # m
         self._s0 = np.empty((0, 2))  # older of the last two curvature samples (m), NaN: none
         self._s1 = np.empty((0, 2))  # newest curvature sample (m), NaN: none
+        # s1 - s0 and its length (m), kept from the sample that made s1: the same numbers
+        # as recomputing them, one subtraction and one hypot fewer per sample
+        self._ba = np.empty((0, 2))
+        self._ab = np.empty(0)
         self._curv_weighted = np.empty(0)  # sum of kappa * arc length it stands for
         self._curv_weight = np.empty(0)  # m
         self._reached_at = np.empty(0)  # s, NaN: not yet
@@ -111,6 +107,9 @@ class MetricsAccumulator:
         self._active: set[tuple[str, str]] = set()
         self._events: list[CollisionEvent] = []
         self._layout_cache: _Layout | None = None
+        self._layout_src: tuple[object, object, object] | None = None  # objects it came from
+        self._pair_bound: _Bound | None = None
+        self._static_bound: _Bound | None = None
         self._n_reached = 0  # robots that have arrived
         self._n_unseen = 0  # robots with no position yet
         self.contacts = ContactLog()  # who was at fault, per-human records
@@ -132,6 +131,8 @@ class MetricsAccumulator:
         self._path = np.append(self._path, 0.0)
         self._s0 = np.vstack([self._s0, nan2])
         self._s1 = np.vstack([self._s1, nan2])
+        self._ba = np.vstack([self._ba, nan2])
+        self._ab = np.append(self._ab, np.nan)
         self._curv_weighted = np.append(self._curv_weighted, 0.0)
         self._curv_weight = np.append(self._curv_weight, 0.0)
         self._reached_at = np.append(self._reached_at, np.nan)
@@ -182,30 +183,84 @@ class MetricsAccumulator:
         k = len(ids)
         if p.shape != (k, 2) or v.shape != (k, 2) or r.shape != (k,) or len(kinds) != k:
             raise InvalidInputError("ids, kinds, positions, velocities and radii disagree in size")
-        lay = self._layout(ids, kinds)
+        lay = self._layout(ids, kinds, radii, r)
         if lay.count == 0:
             self._active = set()
             return []
         self._advance_paths(t, lay.rows, p[lay.body])
-        pair = pairwise_clearance(p, r)
-        static = disc_clearance_to_map(p, r, smap)
-        mc = self._min_clearance
-        mc[lay.rows] = np.minimum(mc[lay.rows],
-                                  np.minimum(pair[lay.body].min(axis=1), static[lay.body]))
-        new = self._contacts(t, ids, lay.tracked, pair, static, v)
+        new = self._clearances(t, ids, lay, p, v, smap)
         self.contacts.update(t, ids, kinds, p, v, r, [(e.a, e.b) for e in new])
         return new
 
-    def _layout(self, ids: Sequence[str], kinds: Sequence[str]) -> _Layout:
+    def _layout(self, ids: Sequence[str], kinds: Sequence[str], radii: object,
+                r: np.ndarray) -> _Layout:
+        """The cached layout; the same (ids, kinds, read-only radii) objects as last time are
+        trusted by identity (the world passes its cached tuples), anything else by value."""
+        lay = self._layout_cache
+        src = self._layout_src
+        if (lay is not None and src is not None and src[0] is ids and src[1] is kinds
+                and src[2] is radii and isinstance(radii, np.ndarray)
+                and not radii.flags.writeable):
+            return lay
         # only robots get metrics rows; a human sharing a robot's id is still just an obstacle
         key = (tuple(ids), tuple(kinds))
-        if self._layout_cache is None or self._layout_cache.key != key:
-            rows = np.array([self._row.get(i, -1) if kind == "robot" else -1
-                             for i, kind in zip(ids, kinds, strict=True)], dtype=np.int64)
-            body = np.flatnonzero(rows >= 0)
-            self._layout_cache = _Layout(key, _as_slice(body), _as_slice(rows[body]),
-                                         rows >= 0, body.size)
-        return self._layout_cache
+        if (lay is None or lay.key != key or lay.radii.shape != r.shape
+                or not np.array_equal(lay.radii, r)):
+            lay = self._layout_cache = _new_layout(key, self._row, r)
+            self._pair_bound = self._static_bound = None
+        self._layout_src = (ids, kinds, radii)
+        return lay
+
+    def _clearances(self, t: float, ids: Sequence[str], lay: _Layout, p: np.ndarray,
+                    v: np.ndarray, smap: StaticMap) -> list[CollisionEvent]:
+        """Running minimum clearances and new contacts of the tracked robots.
+
+        Either clearance kind (to other bodies, to the static map) is skipped when it provably
+        cannot lower any tracked robot's running minimum nor be negative: since the last
+        exact computation, with per-robot minima m_i, no body moved more than d_j, so every
+        clearance is at least m_i - d_i - max_j d_j (bodies), m_i - d_i (map). The minima, the
+        contacts and everything reported are exactly those of computing it every step.
+        """
+        z = as_complex(p)
+        pb = p[lay.body]
+        pair = static = None
+        d_p = None
+        pbound, sbound = self._pair_bound, self._static_bound
+        pair_known = static_known = False  # True: provably above the minima and above 0
+        if pbound is not None and pbound.layout is lay and pbound.smap is smap:
+            d_p = np.abs(z - pbound.z0)
+            pair_known = bool((d_p[lay.body] + d_p.max() < pbound.lim).all())
+        if sbound is not None and sbound.layout is lay and sbound.smap is smap:
+            d_s = d_p if d_p is not None and pbound is not None and sbound.z0 is pbound.z0 \
+                else np.abs(z - sbound.z0)
+            static_known = bool((d_s[lay.body] < sbound.lim).all())
+        mc = self._min_clearance
+        rows = lay.rows
+        if not pair_known:
+            pair = pair_clearance_rows(pb, p, lay.sums)
+            pmin = pair.min(axis=1)
+        if not static_known:
+            static = disc_clearance_to_map(pb, lay.r_body, smap)
+        if pair is not None and static is not None:
+            mc[rows] = np.minimum(mc[rows], np.minimum(pmin, static))
+        elif pair is not None:  # the map is farther than the minimum: it cannot be the least
+            mc[rows] = np.minimum(mc[rows], pmin)
+        elif static is not None:
+            mc[rows] = np.minimum(mc[rows], static)
+        if pair is not None or static is not None:
+            floor = np.maximum(mc[rows], 0.0)
+            z0 = z.copy()
+            slack = _BOUND_SLACK * (1.0 + float(np.abs(z0).max()) + 2.0 * float(lay.radii.max()))
+            with np.errstate(invalid="ignore"):  # inf - inf: NaN, never skipped
+                if pair is not None:
+                    self._pair_bound = _Bound(lay, smap, z0, pmin - floor - slack)
+                if static is not None:
+                    self._static_bound = _Bound(lay, smap, z0, static - floor - slack)
+        # a pair that is not in contact now (separated or gone) may collide anew later
+        self._active, new = new_contacts(t, ids, lay.body_idx, lay.tracked, lay.keep, pair,
+                                         static, v, self._active)
+        self._events.extend(new)
+        return new
 
     def _advance_paths(self, t: float, rows: _Index, pos: np.ndarray) -> None:
         """Path length, curvature samples and arrival of the robots in ``rows`` (J,) at pos."""
@@ -214,14 +269,14 @@ class MetricsAccumulator:
             rows, pos_g = np.arange(self._path.size)[rows][going], pos[going]
         else:
             pos_g = pos
-        last = self._last[rows]
-        step = np.hypot(pos_g[:, 0] - last[:, 0], pos_g[:, 1] - last[:, 1])
+        d = pos_g - self._last[rows]
+        step = np.hypot(d[:, 0], d[:, 1])
         if self._n_unseen:  # no previous position: nothing travelled
             step[np.isnan(step)] = 0.0
         self._path[rows] += step  # adding 0.0 keeps the sum bit for bit
         self._sample_curvature(rows, pos_g)
-        goal = self._goal[rows]
-        there = np.hypot(pos_g[:, 0] - goal[:, 0], pos_g[:, 1] - goal[:, 1]) <= self._tol[rows]
+        d = pos_g - self._goal[rows]
+        there = np.hypot(d[:, 0], d[:, 1]) <= self._tol[rows]
         if there.any():
             self._reached_at[np.arange(self._path.size)[rows][there]] = t
             self._n_reached = int(np.count_nonzero(~np.isnan(self._reached_at)))
@@ -230,65 +285,30 @@ class MetricsAccumulator:
             self._n_unseen = int(np.count_nonzero(np.isnan(self._last[:, 0])))
 
     def _sample_curvature(self, rows: _Index, pos: np.ndarray) -> None:
-        s1 = self._s1[rows]
-        moved = np.hypot(pos[:, 0] - s1[:, 0], pos[:, 1] - s1[:, 1])
-        take = ~(moved < CURVATURE_SAMPLE_M)  # NaN: no sample yet, take this one
+        cb = pos - self._s1[rows]
+        bc = np.hypot(cb[:, 0], cb[:, 1])  # how far from the newest sample
+        take = ~(bc < CURVATURE_SAMPLE_M)  # NaN: no sample yet, take this one
         if not take.any():
             return
         if not take.all():
-            rows, pos, s1 = np.arange(self._path.size)[rows][take], pos[take], s1[take]
-        s0 = self._s0[rows]
-        ba, cb, ca = s1 - s0, pos - s1, pos - s0  # NaN rows: fewer than two earlier samples
-        ab, bc, ac = (np.hypot(x[:, 0], x[:, 1]) for x in (ba, cb, ca))
+            rows = np.arange(self._path.size)[rows][take]
+            pos, cb, bc = pos[take], cb[take], bc[take]
+        # NaN rows: fewer than two earlier samples
+        ba, ab = self._ba[rows], self._ab[rows]
+        ca = pos - self._s0[rows]
+        ac = np.hypot(ca[:, 0], ca[:, 1])
         cross = np.abs(ba[:, 0] * cb[:, 1] - ba[:, 1] * cb[:, 0])
         # Menger curvature 4*area/(|ab||bc||ca|); ac > 0 because ab, bc >= 1 cm unless folded
-        # back onto the first sample
-        with np.errstate(divide="ignore", invalid="ignore"):
-            kappa = np.where(ac > 0.0, 2.0 * cross / (ab * bc * ac), 0.0)
+        # back onto the first sample (divided only there: no warnings to silence)
+        kappa = np.divide(2.0 * cross, ab * bc * ac, out=np.zeros(ac.size), where=ac > 0.0)
         weight = 0.5 * (ab + bc)
         full = ~np.isnan(weight)  # three samples: a curvature value (adding 0.0 changes nothing)
         self._curv_weighted[rows] += np.where(full, kappa * weight, 0.0)
         self._curv_weight[rows] += np.where(full, weight, 0.0)
-        self._s0[rows] = s1
+        self._s0[rows] = self._s1[rows]
         self._s1[rows] = pos
-
-    def _contacts(
-        self,
-        t: float,
-        ids: Sequence[str],
-        tracked: np.ndarray,
-        pair: np.ndarray,
-        static: np.ndarray,
-        v: np.ndarray,
-    ) -> list[CollisionEvent]:
-        hit_static = tracked & (static < 0.0)
-        touching = pair < 0.0
-        if not (hit_static.any() or touching.any()):
-            self._active = set()
-            return []
-        # robot-robot pairs once (i < j); robot-human pairs from the robot's side
-        k = len(ids)
-        lower = np.tril(np.ones((k, k), dtype=bool), -1)
-        touching &= tracked[:, None] & ~(tracked[None, :] & lower)
-        now: set[tuple[str, str]] = set()
-        new: list[CollisionEvent] = []
-        for i in np.flatnonzero(hit_static | touching.any(axis=1)):
-            a = ids[i]
-            if hit_static[i]:
-                key = (a, STATIC)
-                now.add(key)
-                if key not in self._active:
-                    new.append(CollisionEvent(t, a, STATIC, float(np.hypot(*v[i]))))
-            for j in np.flatnonzero(touching[i]):
-                key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
-                now.add(key)
-                if key not in self._active:
-                    rel = float(np.hypot(*(v[i] - v[j])))
-                    new.append(CollisionEvent(t, key[0], key[1], rel))
-        # a pair that is not in contact now (separated or gone) may collide anew later
-        self._active = now
-        self._events.extend(new)
-        return new
+        self._ba[rows] = cb
+        self._ab[rows] = bc
 
     def to_dict(self, planner: dict, messages: dict) -> dict:
         """The metrics.json document of DESIGN.md (infinite clearances become None)."""
@@ -322,6 +342,22 @@ class MetricsAccumulator:
             "messages": dict(messages),
             **self.contacts.to_dict(),
         }
+
+
+def _new_layout(key: tuple[tuple[str, ...], tuple[str, ...]], track_rows: dict[str, int],
+                r: np.ndarray) -> _Layout:
+    ids, kinds = key
+    rows = np.array([track_rows.get(i, -1) if kind == "robot" else -1
+                     for i, kind in zip(ids, kinds, strict=True)], dtype=np.int64)
+    body = np.flatnonzero(rows >= 0)
+    tracked = rows >= 0
+    radii = r.copy()
+    sums = radii[body, None] + radii[None, :]  # grouped as in pairwise_clearance
+    sums[np.arange(body.size), body] = -np.inf
+    lower = np.arange(r.size)[None, :] < body[:, None]  # j < i
+    keep = ~(tracked[None, :] & lower)
+    return _Layout(key, _as_slice(body), _as_slice(rows[body]), tracked, body.size, body,
+                   radii, radii[body], sums, keep)
 
 
 def _checked_goal(goal: tuple[float, float] | None, tolerance: float) -> np.ndarray:
