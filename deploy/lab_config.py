@@ -96,6 +96,7 @@ def router_config(layout: LabLayout, principals: Sequence[Principal], files: str
                 },
             },
             "auth": {"usrpwd": {"dictionary_file": f"{files}/users.txt"}},
+            "shared_memory": {"enabled": False},  # see schemas.connect.SHARED_MEMORY_OFF
         },
         "access_control": access_control(principals, ns),
     })
@@ -124,6 +125,7 @@ def client_config(layout: LabLayout, user: str, password: str, files: str) -> di
                 },
             },
             "auth": {"usrpwd": {"user": user, "password": password}},
+            "shared_memory": {"enabled": False},  # see schemas.connect.SHARED_MEMORY_OFF
         },
     })
     return config

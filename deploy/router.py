@@ -11,7 +11,7 @@ from pathlib import Path
 
 import zenoh
 
-from schemas.connect import stop_on_signals
+from schemas.connect import SHARED_MEMORY_OFF, stop_on_signals
 
 __all__ = ["register", "router_config", "run"]
 
@@ -25,6 +25,7 @@ def router_config(listen: str, *, adminspace: bool = True) -> zenoh.Config:
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("timestamping/enabled", "true")
+    config.insert_json5(*SHARED_MEMORY_OFF)
     if adminspace:
         config.insert_json5("adminspace/enabled", "true")
     return config

@@ -32,6 +32,7 @@ __all__ = [
     "DEFAULT_NAMESPACE",
     "PARENT_PID_ENV",
     "RETRY",
+    "SHARED_MEMORY_OFF",
     "STUCK_EXIT_S",
     "ConnectOptions",
     "add_connect_args",
@@ -128,6 +129,14 @@ def _timeout_ms(options: ConnectOptions) -> str:
     return "-1" if t is None else str(max(1, round(t * 1e3)))
 
 
+#: zenoh 1.x's shared-memory transport, on by default, gives every session a 16 MB pool for its
+#: puts over 3 KB to processes on the same host, and a receiver maps, resident in full, the
+#: pool of every local sender: with 64 agents (a 360-beam PlanInfo is 3.1 KB) sim_world and
+#: the router each held ~1 GB of pools. Our messages are a few KB and cheap to copy, and
+#: between a Pi and the router shared memory never applies; insetnav turns it off everywhere.
+SHARED_MEMORY_OFF: Final = ("transport/shared_memory/enabled", "false")
+
+
 def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
     """Build a zenoh.Config; multicast scouting is always off unless a file says otherwise.
 
@@ -144,6 +153,7 @@ def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
             config.insert_json5("listen/endpoints", json.dumps(list(options.listen)))
         if options.connect_timeout_s is not None:
             config.insert_json5("connect/timeout_ms", _timeout_ms(options))
+        config.insert_json5(*SHARED_MEMORY_OFF)
         return config
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(options.mode))
@@ -155,6 +165,7 @@ def zenoh_config(options: ConnectOptions):  # -> zenoh.Config
     config.insert_json5("scouting/gossip/enabled", "false")
     # the advanced publisher (latched goals and e-stops) needs timestamps on every node
     config.insert_json5("timestamping/enabled", "true")
+    config.insert_json5(*SHARED_MEMORY_OFF)
     return config
 
 
