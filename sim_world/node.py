@@ -31,7 +31,6 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 import zenoh
@@ -40,17 +39,11 @@ from schemas.bus import Bus, Inbox, RateLimitedLog, Received, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace
 from schemas.messages import (
-    BodyState,
-    Clock,
     EStop,
-    LaserScan,
-    MocapBody,
-    MocapFrame,
     PlanInfo,
     ProcessStatus,
     SimEvent,
     Twist2D,
-    WorldState,
 )
 from schemas.scenario import Scenario, ScenarioError, load_scenario
 
@@ -58,6 +51,7 @@ from .build import lidar_spec, world_from_scenario
 from .errors import SimError, UnknownBodyError
 from .inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
 from .ledger import AnswerLedger
+from .outputs import SimOutputs
 from .people import Liveness, People
 from .world import World
 
@@ -93,12 +87,6 @@ class SimNode:
         self._started_wall = time.monotonic()
         self._next_status = self._started_wall
         spec = lidar_spec(scenario)
-        self._scan_template = dict(
-            angle_min=spec.angle_min, angle_max=spec.angle_max,
-            angle_increment=spec.angle_increment, time_increment=0.0,
-            scan_time=1.0 / scenario.sensor.rate_hz, range_min=spec.range_min,
-            range_max=spec.range_max,
-        )
         keys = self.keys
         # Lockstep matches answers by stamp, so none may be overwritten by a later command
         # (e.g. an agent's watchdog stop) before this loop has read it.
@@ -113,17 +101,8 @@ class SimNode:
         bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
         bus.watch_liveliness(keys.alive("human", "*"), self.live.on_event)
-        # express like the frame and the bridge's poses: lockstep relies on a scan reaching
-        # its agent before the pose of the next frame (_deliver_lockstep)
-        self.scan_pubs = {rid: bus.publisher(keys.robot_scan(rid), LaserScan, express=True)
-                          for rid in self.robot_ids}
-        self.frame_pub = bus.publisher(keys.mocap_frame(), MocapFrame, express=True)
-        self.state_pub = bus.publisher(keys.sim_state(), WorldState, drop_when_congested=True)
-        self.event_pub = bus.publisher(keys.sim_events(), SimEvent)
-        self.people = People(bus, scenario, world, self.live, self.event_pub)
-        self.clock_pub = bus.publisher(keys.sim_clock(), Clock, drop_when_congested=True)
-        self.status_pub = bus.publisher(keys.sim_status(), ProcessStatus,
-                                        drop_when_congested=True)
+        self.out = SimOutputs(bus, scenario, lockstep, out_dir)
+        self.people = People(bus, scenario, world, self.live, self.out.event_pub)
         bus.liveliness_token(keys.alive("sim", "world"))
         mocap_hz = scenario.sim.lockstep_mocap_hz if lockstep else scenario.sim.mocap_hz
         self._frame_every = max(1, round(scenario.sim.physics_hz / mocap_hz))
@@ -140,13 +119,6 @@ class SimNode:
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._state_due = False
         self._frame_number = 0
-        # streamed as the run goes: a long (patrol, soak) run must not grow in memory
-        self._trajectory: TextIO | None = None
-        if out_dir is not None:
-            out_dir.mkdir(parents=True, exist_ok=True)
-            self._trajectory = (out_dir / "trajectories.csv").open("w")
-            self._trajectory.write("t,id,x,y,yaw\n")
-        self._arrived: set[str] = set()
         self._last_answer: dict[str, float | None] = {}
 
     # -- inputs -----------------------------------------------------------------------
@@ -223,7 +195,7 @@ class SimNode:
         rejected = self.inbox.rejected + self.rejected
         if self.world.rejected_commands:
             rejected["cmd_vel/ignored_by_world"] = self.world.rejected_commands
-        self.status_pub.put(ProcessStatus(
+        self.out.status_pub.put(ProcessStatus(
             stamp=self.world.t, process="sim", uptime_s=now - self._started_wall,
             received=dict(self.inbox.received), rejected=dict(rejected),
             published={"mocap_frame": self._frame_number, "step": self.world.step_index}))
@@ -246,7 +218,7 @@ class SimNode:
 
     def _on_plan(self, key: str, msg: PlanInfo) -> None:
         rid = self.keys.robot_id_of(key)
-        if rid is not None and rid in self.scan_pubs:
+        if rid is not None and rid in self.out.scan_pubs:
             self.ledger.plan_answered(rid, msg.stamp)
             if self.lockstep:
                 self._unadopted.append((rid, msg))  # adopted with the next frame (below)
@@ -312,7 +284,7 @@ class SimNode:
                                               snap.poses, np.zeros(len(snap.ids), bool)))
 
     def _capture_scans(self, due_scans: list[str]) -> None:
-        due = [rid for rid in due_scans if rid in self.scan_pubs]
+        due = [rid for rid in due_scans if rid in self.out.scan_pubs]
         if not due:
             return
         t = self.world.t
@@ -332,39 +304,28 @@ class SimNode:
     def frames_captured(self) -> int:
         return self._frame_number
 
-    def _publish(self, item: Delivery) -> None:
-        if isinstance(item, FrameDelivery):
-            bodies = [MocapBody(name=name, x=float(p[0]), y=float(p[1]), yaw=float(p[2]),
-                                occluded=bool(hidden))
-                      for name, p, hidden in zip(item.names, item.poses, item.occluded,
-                                                 strict=True)]
-            self.frame_pub.put(MocapFrame(stamp=item.stamp, frame_number=item.frame_number,
-                                          bodies=bodies))
-        else:
-            self.scan_pubs[item.robot_id].put(LaserScan(stamp=item.stamp, ranges=item.ranges,
-                                                        **self._scan_template))
-
     def _deliver_lockstep(self, stop: threading.Event) -> None:
         """Publish what the wire releases now; wait for the answers it makes certain.
 
         Each frame is answered before the next goes out; a scan goes out once its robot has
         been sent the pose at its stamp (:meth:`AnswerLedger.hold`). Scans go out together
-        and their plans are awaited before the next frame goes out, so the agents plan in
-        parallel with each other and with physics; a second scan of one robot waits for the
-        first one's plan (an agent keeps only the newest message of a key, so it would
-        never see the first)."""
+        and their plans are awaited with the next frame's pose answers, so the agents plan
+        in parallel with each other, with physics and with the next frame's journey; a
+        second scan of one robot waits for the first one's plan (an agent keeps only the
+        newest message of a key, so it would never see the first)."""
         for item in self._released():
             if isinstance(item, FrameDelivery):
-                self._publish(item)
+                self.out.delivery(item)
                 answering = self.ledger.frame(item, self.robot_ids)
                 if self._state_due:  # built while the frame's answers travel
                     self._publish_state()
                 self._await_commands(answering, item.stamp, stop)
                 # The plans of the scans sent since the last frame were computed while
                 # physics stepped and this frame travelled. Each agent planned before it
-                # answered this pose: its scan left here before the frame, and scans,
-                # frames and poses share one priority (express publishers), whose queue on
-                # every link is FIFO, so the scan reached the agent first.
+                # answered this pose: its scan left here before the frame; scans, frames
+                # and poses share one priority (express publishers), whose queue on every
+                # link is FIFO, and the agent's inbox takes samples in link order (inline
+                # callbacks, schemas.bus.Bus), so the scan comes first.
                 self._await_plans(stop)
                 self._adopt_plans()
             else:
@@ -374,35 +335,13 @@ class SimNode:
             if item.robot_id in batch:
                 self._await_plans(stop)
                 batch.clear()
-            self._publish(item)
+            self.out.delivery(item)
             self.ledger.scan(item.robot_id, item.stamp)
             batch.add(item.robot_id)
 
     def _publish_state(self) -> None:
         self._state_due = False
-        snap = self.world.snapshot()
-        bodies = [
-            BodyState(id=body_id, kind=kind, x=float(p[0]), y=float(p[1]), yaw=float(p[2]),
-                      v=float(v), omega=float(w), vx=float(vel[0]), vy=float(vel[1]),
-                      radius=float(r))
-            for body_id, kind, p, v, w, vel, r in zip(
-                snap.ids, snap.kinds, snap.poses, snap.speeds, snap.omegas,
-                snap.velocities, snap.radii, strict=True)
-        ]
-        self.state_pub.put(WorldState(stamp=self.world.t, step=self.world.step_index,
-                                      bodies=bodies))
-        self.clock_pub.put(Clock(stamp=self.world.t, step=self.world.step_index,
-                                 lockstep=self.lockstep))
-        for body_id, kind, p in zip(snap.ids, snap.kinds, snap.poses, strict=True):
-            if self._trajectory is not None:
-                self._trajectory.write(f"{self.world.t:.4f},{body_id},{p[0]:.6f},{p[1]:.6f},"
-                                       f"{p[2]:.6f}\n")
-            if kind == "robot" and body_id not in self._arrived and self._reached(body_id):
-                self._arrived.add(body_id)
-                self.event_pub.put(SimEvent(stamp=self.world.t, kind="arrived", a=body_id))
-
-    def _reached(self, body_id: str) -> bool:
-        return self.world.metrics.reached(body_id)
+        self.out.state(self.world)
 
     # -- the loop ---------------------------------------------------------------------
     def wait_for_agents(self, timeout_s: float, stop: threading.Event) -> None:
@@ -447,7 +386,7 @@ class SimNode:
                 self._capture_frame()
             self._capture_scans(world.due_scans())
             for item in self._released():
-                self._publish(item)
+                self.out.delivery(item)
             self._apply(self.inbox.drain(), None)
         if self._state_due:
             self._publish_state()
@@ -456,8 +395,8 @@ class SimNode:
         self.wall["physics"] += clock() - t1
         self.wall["state"] += t1 - t0
         for event in events:
-            self.event_pub.put(SimEvent(stamp=event.t, kind="collision", a=event.a, b=event.b,
-                                        value=event.relative_speed))
+            self.out.event_pub.put(SimEvent(stamp=event.t, kind="collision", a=event.a,
+                                            b=event.b, value=event.relative_speed))
 
     def run(self, stop: threading.Event) -> str:
         """Step until all robots arrived, the duration passed, or ``stop``; return why.
@@ -487,14 +426,13 @@ class SimNode:
 
     def finish(self, reason: str) -> dict:
         self._publish_state()
-        self.event_pub.put(SimEvent(stamp=self.world.t, kind="finished" if reason == "finished"
-                                    else "timeout", a="world", detail=reason))
+        self.out.event_pub.put(SimEvent(stamp=self.world.t, a="world", detail=reason,
+                                        kind="finished" if reason == "finished" else "timeout"))
         metrics = self.world.report(planner={}, messages={"rejected": self.rejected_commands})
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "world_metrics.json").write_text(json.dumps(metrics, indent=2))
-        if self._trajectory is not None:
-            self._trajectory.close()
+        self.out.close()
         return metrics
 
 
