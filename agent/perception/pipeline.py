@@ -18,7 +18,14 @@ import numpy as np
 from agent.perception.errors import InvalidPerceptionInputError
 from agent.perception.fit import fit_discs, tangent_radius
 from agent.perception.params import PerceptionParams
-from agent.perception.segment import Runs, body_candidates, clusters, structure_mask
+from agent.perception.segment import (
+    Runs,
+    ScanGeometry,
+    body_candidates,
+    clusters_in,
+    scan_geometry,
+    structure_mask,
+)
 from agent.perception.tracker import Tracker
 
 __all__ = ["BeamMotion", "Perception", "TrackSnapshot"]
@@ -66,7 +73,10 @@ class TrackSnapshot:
 
 
 def _validate(ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: float,
-              range_min: float, range_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              range_min: float, range_max: float,
+              known_angles: bytes | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Checked float64 (ranges, angles, pose); angles whose bytes are known_angles were
+    checked before (the same layout as the previous scan)."""
     try:
         r = np.asarray(ranges, dtype=np.float64)
         a = np.asarray(angles, dtype=np.float64)
@@ -76,7 +86,7 @@ def _validate(ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: f
     if r.ndim != 1 or a.shape != r.shape:
         raise InvalidPerceptionInputError(
             f"ranges {r.shape} and angles {a.shape} must be 1-D of one length")
-    if not np.all(np.isfinite(a)):
+    if (known_angles is None or a.tobytes() != known_angles) and not np.all(np.isfinite(a)):
         raise InvalidPerceptionInputError("angles must be finite")
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise InvalidPerceptionInputError(f"pose must be a finite [x, y, yaw], got {p.tolist()}")
@@ -95,6 +105,8 @@ class Perception:
     def __init__(self, params: PerceptionParams) -> None:
         self._p = params
         self._tracker = Tracker(params)
+        # the beam layout of the previous scan (bytes of its angles) and what follows from it
+        self._layout: tuple[bytes, ScanGeometry] | None = None
 
     def reset(self) -> None:
         """Forget every track (e.g. after a pose jump or a restarted replay)."""
@@ -115,17 +127,18 @@ class Perception:
         one, or more than ``max_dt_s`` after it, restarts tracking (every body is
         tentative again, hence conservative). Raises InvalidPerceptionInputError.
         """
-        r, a, pose = _validate(ranges, angles, pose, stamp, range_min, range_max)
+        r, a, pose = _validate(ranges, angles, pose, stamp, range_min, range_max,
+                               None if self._layout is None else self._layout[0])
         n = r.shape[0]
         out = BeamMotion.static(n)
         if not self._p.enabled or n == 0:
             return out
         p = self._p
-        cl, good, link, full = clusters(r, a, range_min, range_max, p)
-        rg = np.where(good, r, 0.0)
-        pts = np.stack([rg * np.cos(a), rg * np.sin(a)], axis=1)
-        spacing = abs(math.remainder(float(a[1] - a[0]), 2.0 * math.pi)) if n > 1 else 0.0
-        structure, on_line = structure_mask(pts, good, cl, link, full, spacing, p)
+        geometry = self._geometry(a)
+        full = geometry.full_turn
+        cl, good, link, rg = clusters_in(r, geometry, range_min, range_max, p)
+        pts = rg[:, None] * geometry.unit
+        structure, on_line = structure_mask(pts, good, cl, link, full, geometry.spacing, p)
         cands = body_candidates(r, good, link, structure, on_line, full, range_max, p)
         runs = cands.runs
         self._tracker.predict(stamp)
@@ -161,6 +174,13 @@ class Perception:
         var = np.where(occluded, p.occluded_centre_std_m, p.centre_std_m) ** 2
         row_of = self._tracker.step(stamp, z, var, usable, fit.radii, clear, pose[:2])
         return self._beam_motion(out, runs, row_of, usable, z, rot)
+
+    def _geometry(self, angles: np.ndarray) -> ScanGeometry:
+        """The layout of these (checked) angles, reused while the beams stay the same."""
+        key = angles.tobytes()
+        if self._layout is None or self._layout[0] != key:
+            self._layout = (key, scan_geometry(angles.copy(), self._p))
+        return self._layout[1]
 
     def _nearby_track_radius(self, cpts: np.ndarray, groups: np.ndarray, counts: np.ndarray,
                              rot: np.ndarray, pose: np.ndarray) -> np.ndarray:

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from agent.perception.params import PerceptionParams
 
-__all__ = ["Candidates", "Runs", "body_candidates", "break_threshold", "clusters",
-           "is_full_turn", "locally_straight", "runs_of", "structure_mask"]
+__all__ = ["Candidates", "Runs", "ScanGeometry", "body_candidates", "break_threshold", "clusters",
+           "is_full_turn", "locally_straight", "runs_of", "scan_geometry", "structure_mask"]
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -55,6 +56,51 @@ def break_threshold(rho: np.ndarray, dphi: np.ndarray, params: PerceptionParams)
 
 
 @dataclass(frozen=True)
+class ScanGeometry:
+    """Everything about a scan that depends only on its beam angles (and the params):
+    a LiDAR's beams are the same scan after scan, so this is computed once per layout.
+
+    angles (B,) rad; unit (B, 2) ``[cos, sin]`` of every beam; dphi (B,) |spacing| from
+    the previous beam (dphi[0] closes the circle); full_turn; spacing (rad) between the
+    first two beams; sin_dphi, sin_room (B,): numerator and denominator factors of
+    :func:`break_threshold`; wide (B,) bool or None when empty: beams as far apart as
+    break_lambda or more from the previous one (their adaptive term is 0).
+    """
+
+    angles: np.ndarray
+    unit: np.ndarray
+    dphi: np.ndarray
+    full_turn: bool
+    spacing: float
+    sin_dphi: np.ndarray
+    sin_room: np.ndarray
+    wide: np.ndarray | None
+
+    def break_threshold(self, rho: np.ndarray, params: PerceptionParams) -> np.ndarray:
+        """:func:`break_threshold` of rho (B,) m at this layout's dphi, bit for bit."""
+        adaptive = rho * self.sin_dphi / self.sin_room
+        if self.wide is not None:
+            adaptive[self.wide] = 0.0
+        return np.maximum(adaptive + 3.0 * params.range_noise_std, params.break_min_m)
+
+
+def scan_geometry(angles: np.ndarray, params: PerceptionParams) -> ScanGeometry:
+    """The :class:`ScanGeometry` of beam angles (B,) rad (finite; the caller checks)."""
+    a = np.asarray(angles, dtype=np.float64)
+    n = a.shape[0]
+    dphi = np.abs(_wrap(a - _shift(a, -1))) if n else np.zeros(0)
+    room = params.break_lambda - dphi
+    narrow = room > 1e-9
+    unit = np.stack([np.cos(a), np.sin(a)], axis=1)
+    spacing = abs(math.remainder(float(a[1] - a[0]), 2.0 * math.pi)) if n > 1 else 0.0
+    return ScanGeometry(angles=a, unit=unit, dphi=dphi,
+                        full_turn=_full_turn(_shift(dphi, 1)) if n else False,
+                        spacing=spacing, sin_dphi=np.sin(dphi),
+                        sin_room=np.sin(np.where(narrow, room, 1.0)),
+                        wide=None if narrow.all() else ~narrow)
+
+
+@dataclass(frozen=True)
 class Runs:
     """Runs of consecutive beams, circular on a full turn.
 
@@ -70,17 +116,17 @@ class Runs:
     def __len__(self) -> int:
         return int(self.sizes.shape[0])
 
-    @property
+    @cached_property
     def first(self) -> np.ndarray:
         """(R,) first beam of every run."""
         return self.order[self.starts]
 
-    @property
+    @cached_property
     def last(self) -> np.ndarray:
         """(R,) last beam of every run."""
         return self.order[self.starts + self.sizes - 1]
 
-    @property
+    @cached_property
     def groups(self) -> np.ndarray:
         """(K,) run index of every entry of order."""
         return np.repeat(np.arange(len(self)), self.sizes)
@@ -99,7 +145,8 @@ class Runs:
         """The runs where keep (R,) is true."""
         sizes = self.sizes[keep]
         order = self.order[np.repeat(keep, self.sizes)]
-        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        starts = np.zeros(sizes.shape[0], np.int64)
+        np.cumsum(sizes[:-1], out=starts[1:])
         return Runs(order, starts, sizes)
 
 
@@ -115,10 +162,14 @@ def runs_of(inside: np.ndarray, cont: np.ndarray) -> Runs:
             return Runs(np.arange(n), np.zeros(1, np.int64), np.array([n]))
         return Runs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
     # rotate to the first start: a run across the seam becomes contiguous at the end
-    idx = np.concatenate([np.arange(s[0], n), np.arange(0, s[0])])
-    order = idx[inside[idx]]
+    order = np.flatnonzero(inside)
+    if s[0]:
+        k = int(np.searchsorted(order, s[0]))
+        order = np.concatenate([order[k:], order[:k]])
     starts = np.flatnonzero(start[order])
-    sizes = np.diff(np.append(starts, order.shape[0]))
+    sizes = np.empty_like(starts)
+    np.subtract(starts[1:], starts[:-1], out=sizes[:-1])
+    sizes[-1] = order.shape[0] - starts[-1]
     return Runs(order, starts, sizes)
 
 
@@ -131,21 +182,29 @@ def clusters(ranges: np.ndarray, angles: np.ndarray, range_min: float, range_max
     :func:`break_threshold`; link[0] joins the last beam, on a full turn only).
     """
     r = np.asarray(ranges, dtype=np.float64)
+    geometry = scan_geometry(angles, params)
+    runs, good, link, _ = clusters_in(r, geometry, range_min, range_max, params)
+    return runs, good, link, geometry.full_turn
+
+
+def clusters_in(ranges: np.ndarray, geometry: ScanGeometry, range_min: float,
+                range_max: float,
+                params: PerceptionParams) -> tuple[Runs, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`clusters` on a precomputed layout: (runs, good, link, rg), rg (B,) the
+    ranges of good beams and 0 elsewhere. ranges (B,) float64."""
+    r = ranges
     n = r.shape[0]
     with np.errstate(invalid="ignore"):
         good = np.isfinite(r) & (r >= range_min) & (r <= range_max)
-    if n == 0:
-        return runs_of(good, good), good, good.copy(), False
     rg = np.where(good, r, 0.0)
-    prev = np.concatenate([rg[-1:], rg[:-1]])
-    a = np.asarray(angles, dtype=np.float64)
-    dphi = np.abs(_wrap(a - np.concatenate([a[-1:], a[:-1]])))  # dphi[0] closes the circle
-    full = _full_turn(np.concatenate([dphi[1:], dphi[:1]]))
-    thr = break_threshold(np.minimum(rg, prev), dphi, params)
-    link = good & np.concatenate([good[-1:], good[:-1]]) & (np.abs(rg - prev) <= thr)
-    if not full or n == 1:
+    if n == 0:
+        return runs_of(good, good), good, good.copy(), rg
+    prev = _shift(rg, -1)
+    thr = geometry.break_threshold(np.minimum(rg, prev), params)
+    link = good & _shift(good, -1) & (np.abs(rg - prev) <= thr)
+    if not geometry.full_turn or n == 1:
         link[0] = False
-    return runs_of(good, link), good, link, full
+    return runs_of(good, link), good, link, rg
 
 
 def _iepf_leaves(pts: np.ndarray, tol: float, n_min: int, l_min2: float) -> list[tuple[int, int]]:
@@ -182,22 +241,34 @@ def _shift(a: np.ndarray, k: int) -> np.ndarray:
     return np.concatenate([a[k:], a[:k]])
 
 
+def _ring(a: np.ndarray) -> np.ndarray:
+    """a (B, ...) padded circularly by two on each side: out[j] = a[(j - 2) mod B], so
+    ``_shift(a, k)`` is the view ``out[2 + k:2 + k + B]`` (B >= 1)."""
+    n = a.shape[0]
+    if n >= 2:
+        return np.concatenate([a[n - 2:], a, a[:2]])
+    return a[np.arange(-2, n + 2) % n]
+
+
 def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
                      full_turn: bool) -> np.ndarray:
     """(B,) bool: beams covered by a window of 5 beams of one cluster whose three inner
     points lie within tol of the chord between its outer two (a cheap filter: only
     such runs can hold a wall, and IEPF then checks each run as a whole)."""
-    x, y = points[:, 0], points[:, 1]
-    ax, ay = _shift(x, -2), _shift(y, -2)
-    dx, dy = _shift(x, 2) - ax, _shift(y, 2) - ay
+    n = labels.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    xe, ye, le = _ring(points[:, 0]), _ring(points[:, 1]), _ring(labels)
+    ax, ay = xe[:n], ye[:n]  # beam i - 2
+    dx, dy = xe[4:] - ax, ye[4:] - ay  # to beam i + 2
     lim = tol * np.hypot(dx, dy)
-    ok = (labels >= 0) & (_shift(labels, -2) == labels) & (_shift(labels, 2) == labels)
-    for k in (-1, 0, 1):
-        px, py = (_shift(x, k), _shift(y, k)) if k else (x, y)
-        ok &= np.abs((px - ax) * dy - (py - ay) * dx) <= lim
+    ok = (labels >= 0) & (le[:n] == labels) & (le[4:] == labels)
+    for k in (1, 2, 3):  # beams i - 1, i, i + 1
+        ok &= np.abs((xe[k:k + n] - ax) * dy - (ye[k:k + n] - ay) * dx) <= lim
     if not full_turn:
         ok[:2] = ok[-2:] = False
-    return ok | _shift(ok, 1) | _shift(ok, -1) | _shift(ok, 2) | _shift(ok, -2)
+    oe = _ring(ok)
+    return oe[:n] | oe[1:n + 1] | oe[2:n + 2] | oe[3:n + 3] | oe[4:]
 
 
 def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndarray,
