@@ -207,33 +207,56 @@ def clusters_in(ranges: np.ndarray, geometry: ScanGeometry, range_min: float,
     return runs_of(good, link), good, link, rg
 
 
-def _iepf_leaves(pts: np.ndarray, tol: float, n_min: int, l_min2: float) -> list[tuple[int, int]]:
-    """Iterative end-point fit: (first, last) index pairs of runs straight within tol that
-    could be walls (at least n_min points, chord^2 at least l_min2); shorter runs are not
-    split further, since no part of them can be a wall."""
+def _iepf_leaves(q: np.ndarray, runs: Runs, candidate: np.ndarray, tol: float, n_min: int,
+                 l_min2: float) -> list[tuple[int, int]]:
+    """Iterative end-point fit of the candidate (R,) bool runs of points q (K, 2) (runs
+    index q: q is the runs' points in order): (first, last) index pairs into q of pieces
+    straight within tol that could be walls (at least n_min points, chord^2 at least
+    l_min2); shorter pieces are not split further, since no part of them can be a wall.
+    A piece is split where its distance to the chord (times the chord) peaks, at the
+    first such point; a closed loop (zero chord) in the middle. The first split of every
+    run is computed for all runs at once (most runs are one straight wall)."""
+    xs, ys = q[:, 0], q[:, 1]
+    first, last = runs.starts, runs.starts + runs.sizes - 1
+    g = runs.groups
+    ax, ay = xs[first], ys[first]
+    dx, dy = xs[last] - ax, ys[last] - ay
+    cross = np.abs((xs - ax[g]) * dy[g] - (ys - ay[g]) * dx[g])
+    peak = np.maximum.reduceat(cross, first)
+    pos = np.arange(xs.shape[0])
+    at = np.minimum.reduceat(np.where(cross == peak[g], pos, xs.shape[0]), first)
     leaves: list[tuple[int, int]] = []
-    stack = [(0, pts.shape[0] - 1)]
-    xs, ys = pts[:, 0], pts[:, 1]
+    stack: list[tuple[int, int]] = []
+    for k in np.flatnonzero(candidate).tolist():
+        a, b = int(first[k]), int(last[k])
+        _iepf_decide(a, b, float(dx[k]), float(dy[k]), float(peak[k]), int(at[k]) - a, tol,
+                     l_min2, stack, leaves)
     while stack:
         a, b = stack.pop()
         if b - a + 1 < n_min:
             continue
-        ax, ay = float(xs[a]), float(ys[a])
-        dx, dy = float(xs[b]) - ax, float(ys[b]) - ay
-        length = math.hypot(dx, dy)
-        if length == 0.0:  # a closed loop: split in the middle
-            if b - a >= 2:
-                stack.extend(((a + (b - a) // 2, b), (a, a + (b - a) // 2)))
-            continue
-        # distance to the chord times its length; the split point is where it peaks
-        cross = np.abs((xs[a:b + 1] - ax) * dy - (ys[a:b + 1] - ay) * dx)
-        m = int(np.argmax(cross))
-        if float(cross[m]) > tol * length:
-            stack.append((a + m, b))
-            stack.append((a, a + m))
-        elif length * length >= l_min2:
-            leaves.append((a, b))
+        px, py = float(xs[a]), float(ys[a])
+        ux, uy = float(xs[b]) - px, float(ys[b]) - py
+        c = np.abs((xs[a:b + 1] - px) * uy - (ys[a:b + 1] - py) * ux)
+        m = int(np.argmax(c))
+        _iepf_decide(a, b, ux, uy, float(c[m]), m, tol, l_min2, stack, leaves)
     return leaves
+
+
+def _iepf_decide(a: int, b: int, dx: float, dy: float, peak: float, m: int, tol: float,
+                 l_min2: float, stack: list[tuple[int, int]],
+                 leaves: list[tuple[int, int]]) -> None:
+    """One IEPF step on the piece a..b with chord (dx, dy), whose largest chord distance
+    times chord, peak, is first reached at a + m: split it (onto stack) or keep it."""
+    length = math.hypot(dx, dy)
+    if length == 0.0:  # a closed loop: split in the middle
+        if b - a >= 2:
+            stack.extend(((a + (b - a) // 2, b), (a, a + (b - a) // 2)))
+    elif peak > tol * length:
+        stack.append((a + m, b))
+        stack.append((a, a + m))
+    elif length * length >= l_min2:
+        leaves.append((a, b))
 
 
 def _shift(a: np.ndarray, k: int) -> np.ndarray:
@@ -291,25 +314,25 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     straight = locally_straight(points, cl.labels(n), tol, full_turn)
     st = runs_of(straight, link & straight & np.concatenate([straight[-1:], straight[:-1]]))
     long_enough = st.sizes >= n_min
+    walls: list[tuple[int, int]] = []
     if long_enough.any():
         # bounding box, not chord: a run around the robot can end next to where it began
         q = points[st.order]
         box = (np.maximum.reduceat(q, st.starts) - np.minimum.reduceat(q, st.starts))
         long_enough &= (box * box).sum(axis=1) >= l_min2
-    lines: list[int] = []
-    for k in np.flatnonzero(long_enough).tolist():
-        run = st.order[st.starts[k]:st.starts[k] + st.sizes[k]]
-        for a, b in _iepf_leaves(points[run], tol, n_min, l_min2):
-            mask[run[a:b + 1]] = True
-            lines.append(run[a])
-            lines.append(run[b])
+        if long_enough.any():
+            walls = _iepf_leaves(q, st, long_enough, tol, n_min, l_min2)
+    if not walls:
+        return mask, mask.copy()
+    for a, b in walls:
+        mask[st.order[a:b + 1]] = True
     rest = np.flatnonzero(good & ~mask)
     on_line = mask.copy()
-    if not lines or rest.size == 0:
+    if rest.size == 0:
         return mask, on_line
-    ends = points[lines]  # (2L, 2): first and last beam of every wall
-    p0 = ends[0::2]
-    seg = ends[1::2] - p0
+    ends = q[np.array(walls)]  # (L, 2, 2): first and last point of every wall
+    p0 = ends[:, 0]
+    seg = ends[:, 1] - p0
     length = np.hypot(seg[:, 0], seg[:, 1])
     d = seg / length[:, None]
     q = points[rest]
