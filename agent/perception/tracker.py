@@ -55,7 +55,11 @@ def kf_update(x: np.ndarray, p: np.ndarray, z: np.ndarray,
     b = p[:, 0, 1]
     d = p[:, 1, 1] + var
     det = a * d - b * b
-    s_inv = np.stack([np.stack([d, -b], axis=1), np.stack([-b, a], axis=1)], axis=1)
+    s_inv = np.empty((p.shape[0], 2, 2))
+    s_inv[:, 0, 0] = d
+    s_inv[:, 1, 1] = a
+    np.negative(b, out=s_inv[:, 0, 1])
+    s_inv[:, 1, 0] = s_inv[:, 0, 1]
     s_inv /= det[:, None, None]
     gain = p[:, :, :2] @ s_inv  # (K, 4, 2) = P H^T S^-1
     x_new = x + np.einsum("kij,kj->ki", gain, z - x[:, :2])
@@ -67,11 +71,13 @@ def innovation_costs(x: np.ndarray, p: np.ndarray, z: np.ndarray,
                      var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Squared Mahalanobis distances (T, C) and Euclidean distances (T, C) m between
     predicted track positions x (T, 4), P (T, 4, 4) and measurements z (C, 2), var (C,)."""
-    y = z[None, :, :] - x[:, None, :2]  # (T, C, 2)
-    s = p[:, None, :2, :2] + var[None, :, None, None] * np.eye(2)
-    a, b, d = s[..., 0, 0], s[..., 0, 1], s[..., 1, 1]
+    yx = z[None, :, 0] - x[:, None, 0]  # (T, C)
+    yy = z[None, :, 1] - x[:, None, 1]
+    # S = P_pp + var I per pair; b is P_xy + 0 (as adding var times the identity gives)
+    a = p[:, None, 0, 0] + var[None, :]
+    b = p[:, None, 0, 1] + 0.0
+    d = p[:, None, 1, 1] + var[None, :]
     det = a * d - b * b
-    yx, yy = y[..., 0], y[..., 1]
     d2 = (d * yx * yx - 2.0 * b * yx * yy + a * yy * yy) / det
     return d2, np.hypot(yx, yy)
 
