@@ -136,6 +136,8 @@ def _split(
     else:  # worst_case
         radii[moving] = worst_r
         sweep_v = vel
+    if not swept.any():
+        return pts, radii, pts[:0], sweep_v[:0]
     keep = ~swept
     return pts[keep], radii[keep], pts[swept], sweep_v[swept]
 
@@ -148,15 +150,18 @@ def compute_D(
     mode: VelocityMode,
     v_max_obstacle: float,
     range_max: float,
+    basis: np.ndarray | None = None,
 ) -> np.ndarray:
     """D (N,) m for directions (N,) rad (scan frame), clipped to [0, range_max].
 
     points: measurements in the scan frame; r (m): clearance radius (body plus
     margin); horizon T (s); mode: rule for points on moving bodies (static points
-    always use the static rule); v_max_obstacle (m/s) for the modes that need it.
+    always use the static rule); v_max_obstacle (m/s) for the modes that need it;
+    basis: ``direction_basis(directions)`` when the caller has it already.
     All zeros when some point is, or will within T be, inside the inflated robot.
     """
-    basis = direction_basis(directions)
+    if basis is None:
+        basis = direction_basis(directions)
     n = basis.shape[0]
     zeros = np.zeros(n)
     sp, sr, mp, mv = _split(points, r, horizon, mode, v_max_obstacle)

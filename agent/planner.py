@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from agent.constraints import compute_D
+from agent.constraints import compute_D, direction_basis
 from agent.controller import choose_reverse
 from agent.errors import InvalidGoalError
 from agent.params import NavigatorParams
@@ -125,11 +125,13 @@ class Planner:
         bearing = math.atan2(g[1], g[0])
         directions = np.append(scan.angles(), bearing)
         goal_idx = directions.shape[0] - 1
+        # the beams' rows are fixed per scan layout; only the goal bearing's is new
+        basis = np.concatenate([scan.basis(), direction_basis(directions[goal_idx:])])
 
         def d_for(points: MeasurementSet, radius: float) -> np.ndarray:
             return compute_D(
                 points, directions, radius, p.horizon, p.velocity_mode, p.v_max_obstacle,
-                p.range_max,
+                p.range_max, basis=basis,
             )
 
         status = "ok"
@@ -161,7 +163,7 @@ class Planner:
                 c, s_ = math.cos(-math.radians(p.yield_angle_deg)), math.sin(
                     -math.radians(p.yield_angle_deg))
                 aim = np.array([c * g[0] - s_ * g[1], s_ * g[0] + c * g[1]])
-            n, s, _ = closest_on_rays(directions, D, aim)
+            n, s, _ = closest_on_rays(directions, D, aim, basis=basis)
             waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
             dist = float(math.hypot(g[0] - waypoint[0], g[1] - waypoint[1]))
 

@@ -48,12 +48,28 @@ class ScanInput:
         n = np.asarray(self.ranges).shape[0] if np.ndim(self.ranges) == 1 else 0
         return _beam_angles(n, float(self.angle_min), float(self.angle_increment))
 
+    def basis(self) -> np.ndarray:
+        """(B, 3) rows ``[cos, sin, 1]`` of :meth:`angles` (read-only, once per layout)."""
+        n = np.asarray(self.ranges).shape[0] if np.ndim(self.ranges) == 1 else 0
+        return _beam_basis(n, float(self.angle_min), float(self.angle_increment))
+
 
 @functools.lru_cache(maxsize=8)
 def _beam_angles(n: int, angle_min: float, angle_increment: float) -> np.ndarray:
     """A LiDAR's beam angles are the same scan after scan: computed once per layout."""
     a = angle_min + angle_increment * np.arange(n, dtype=float)
     out = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _beam_basis(n: int, angle_min: float, angle_increment: float) -> np.ndarray:
+    a = _beam_angles(n, angle_min, angle_increment)
+    out = np.empty((n, 3))
+    np.cos(a, out=out[:, 0])
+    np.sin(a, out=out[:, 1])
+    out[:, 2] = 1.0
     out.flags.writeable = False
     return out
 
@@ -105,7 +121,7 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         vel = np.asarray(scan.velocities, dtype=float)
         if vel.shape != (n, 2):
             raise InvalidScanError(f"velocities have shape {vel.shape}, expected ({n}, 2)")
-        if not np.all(np.isfinite(vel)):
+        if not np.isfinite(vel).all():
             raise InvalidScanError("velocities must be finite")
     moving = _beam_flags("moving", scan.moving, n)
     if moving is None:
@@ -134,10 +150,10 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
     bodies = bodies & ~no_return
     vel = np.where(moving[:, None], vel, 0.0)
 
-    theta = scan.angles()
+    unit = scan.basis()
     pts = np.empty((n, 2))
-    np.multiply(rho, np.cos(theta), out=pts[:, 0])
-    np.multiply(rho, np.sin(theta), out=pts[:, 1])
+    np.multiply(rho, unit[:, 0], out=pts[:, 0])
+    np.multiply(rho, unit[:, 1], out=pts[:, 1])
     return MeasurementSet(
         points=pts[valid],
         velocities=vel[valid],

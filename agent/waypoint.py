@@ -16,14 +16,19 @@ def closest_on_rays(
     D: np.ndarray,
     goal: np.ndarray,
     allowed: np.ndarray | None = None,
+    basis: np.ndarray | None = None,
 ) -> tuple[int, float, float]:
     """Index n, distance s* along ray n (m) and |T - W| (m) of the best feasible centre.
 
     directions (N,) rad and D (N,) m in the scan frame, goal (2,) m scan frame;
-    allowed (N,) bool restricts the rays (at least one must be allowed). Ties go to
-    the lowest index.
+    allowed (N,) bool restricts the rays (at least one must be allowed); basis (N, 3)
+    ``[cos, sin, 1]`` of the directions when the caller has it. Ties go to the lowest
+    index.
     """
-    cos_t, sin_t = np.cos(directions), np.sin(directions)
+    if basis is None:
+        cos_t, sin_t = np.cos(directions), np.sin(directions)
+    else:
+        cos_t, sin_t = basis[:, 0], basis[:, 1]
     proj = goal[0] * cos_t + goal[1] * sin_t
     s = np.minimum(np.maximum(proj, 0.0), D)
     # |T - s u|^2 = |T|^2 - 2 s T.u + s^2, clamped at 0 against rounding
