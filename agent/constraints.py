@@ -73,19 +73,28 @@ def swept_h(
 
 
 def _segment_table(p: np.ndarray, v: np.ndarray, r: float) -> np.ndarray:
-    """(S, 7) per-segment constants: px, py, vx, vy, |v|^2, P.v, |P|^2 - r^2."""
+    """(9, S) per-segment constants, one row each: px, py, vx, vy, w = |v|^2,
+    b = |P|^2 - r^2, P.v / w, b / w and 2 P.v (per segment, so computed once per
+    segment rather than once per pair)."""
     px, py, vx, vy = p[:, 0], p[:, 1], v[:, 0], v[:, 1]
-    return np.stack([px, py, vx, vy, vx * vx + vy * vy, px * vx + py * vy,
-                     px * px + py * py - r * r], axis=1)
+    tab = np.empty((9, p.shape[0]))
+    tab[0], tab[1], tab[2], tab[3] = px, py, vx, vy
+    w = np.add(vx * vx, vy * vy, out=tab[4])
+    b = np.subtract(px * px + py * py, r * r, out=tab[5])
+    pv = px * vx + py * vy
+    np.divide(pv, w, out=tab[6])
+    np.divide(b, w, out=tab[7])
+    np.multiply(2.0, pv, out=tab[8])
+    return tab
 
 
 def _swept_pairs(
     cos_t: np.ndarray, sin_t: np.ndarray, tab: np.ndarray, r: float, horizon: float
 ) -> np.ndarray:
-    px, py, vx, vy, w, pv, b = tab.T
+    px, py, vx, vy, w, b, pv_w, b_w, pv2 = tab
     a = px * cos_t + py * sin_t + r
     c = vx * cos_t + vy * sin_t
-    disc = a * a - 2.0 * c * a * (pv / w) + c * c * (b / w)
+    disc = a * a - 2.0 * c * a * pv_w + c * c * b_w
     s = np.sqrt(np.maximum(disc, 0.0))
     q = -(a + np.copysign(s, a))
     # dividing by inf gives tau = 0, a harmless candidate (cheaper than np.divide with where=)
@@ -93,11 +102,11 @@ def _swept_pairs(
     # stands in (the ends are covered by the static product) and nothing overflows.
     tau1 = q / np.where(np.abs(c) > 1e-150, c, np.inf)
     wq = w * q
-    tau2 = (2.0 * pv * a - c * b) / np.where(np.abs(wq) > 1e-150, wq, np.inf)
+    tau2 = (pv2 * a - c * b) / np.where(np.abs(wq) > 1e-150, wq, np.inf)
     t1 = np.minimum(np.maximum(tau1, 0.0), horizon)
     t2 = np.minimum(np.maximum(tau2, 0.0), horizon)
-    h1 = (a + c * t1) / (b + t1 * (2.0 * pv + t1 * w))
-    h2 = (a + c * t2) / (b + t2 * (2.0 * pv + t2 * w))
+    h1 = (a + c * t1) / (b + t1 * (pv2 + t1 * w))
+    h2 = (a + c * t2) / (b + t2 * (pv2 + t2 * w))
     return 2.0 * np.maximum(h1, h2)
 
 
@@ -197,7 +206,7 @@ def compute_D(
         # flatnonzero + divmod: same pairs, same order, 4x cheaper than 2-D nonzero
         ni, mi = np.divmod(np.flatnonzero(bound > h_max[:, None]), bound.shape[1])
         if ni.size:
-            tab = _segment_table(mp, mv, r)[mi]
+            tab = _segment_table(mp, mv, r)[:, mi]
             h = _swept_pairs(basis[ni, 0], basis[ni, 1], tab, r, horizon)
             np.maximum.at(h_max, ni, h)
 
