@@ -10,16 +10,43 @@ before they reach this module.
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.util
 import math
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+import scipy
 
 from agent.perception.params import PerceptionParams
 
 __all__ = ["TrackTable", "Tracker", "associate", "cv_matrices", "cv_predict", "innovation_costs",
            "kf_update"]
+
+def _load_linear_sum_assignment() -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """scipy's Hungarian solver, without ``import scipy.optimize``.
+
+    ``from scipy.optimize import linear_sum_assignment`` runs all of scipy.optimize's
+    ``__init__`` (scipy.linalg, scipy.sparse, ...): about 0.5 s of an agent's 0.9 s
+    start-up, paid by every agent of a fleet starting at once. The solver itself is the
+    compiled module ``scipy.optimize._lsap``, which needs only numpy; it is loaded from
+    its file (the same function object scipy.optimize re-exports). Should scipy move it,
+    the public import is the fallback.
+    """
+    name = "scipy.optimize._lsap"
+    spec = importlib.machinery.PathFinder.find_spec(
+        name, [os.path.join(os.path.dirname(scipy.__file__), "optimize")])
+    if spec is None or spec.loader is None:
+        from scipy.optimize import linear_sum_assignment
+        return linear_sum_assignment
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.linear_sum_assignment
+
+
+linear_sum_assignment = _load_linear_sum_assignment()
 
 #: cost given to gated-out pairs; any finite cost above every gate works
 _FORBIDDEN = 1e9
