@@ -154,6 +154,9 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
     pts = np.empty((n, 2))
     np.multiply(rho, unit[:, 0], out=pts[:, 0])
     np.multiply(rho, unit[:, 1], out=pts[:, 1])
+    if n_invalid == 0:  # the usual scan: nothing to drop
+        return MeasurementSet(points=pts, velocities=vel, moving=moving,
+                              unconfirmed=unconfirmed, bodies=bodies)
     return MeasurementSet(
         points=pts[valid],
         velocities=vel[valid],

@@ -151,7 +151,7 @@ class Perception:
         counts = runs.sizes
         groups = runs.groups
         cpts = pts[runs.order]
-        occluded = cands.occluded.any(axis=1)
+        occluded = cands.occluded[:, 0] | cands.occluded[:, 1]
         clear = ~occluded & (counts >= _RADIUS_MIN_BEAMS)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         rot = np.array([[c, -s], [s, c]])
@@ -191,14 +191,15 @@ class Perception:
         out = np.full(counts.shape[0], np.nan)
         if not len(t):
             return out
-        mean = np.stack([np.bincount(groups, cpts[:, 0]), np.bincount(groups, cpts[:, 1])],
-                        axis=1) / counts[:, None]
+        mean = np.empty((counts.shape[0], 2))
+        mean[:, 0] = np.bincount(groups, cpts[:, 0])
+        mean[:, 1] = np.bincount(groups, cpts[:, 1])
+        mean /= counts[:, None]
         world = mean @ rot.T + pose[:2]
         gap = np.hypot(world[:, None, 0] - t.x[None, :, 0],
                        world[:, None, 1] - t.x[None, :, 1]) - t.radius[None, :]
-        near = np.argmin(gap, axis=1)
-        hit = gap[np.arange(counts.shape[0]), near] <= self._p.gate_max_m
-        out[hit] = t.radius[near[hit]]
+        hit = gap.min(axis=1) <= self._p.gate_max_m
+        out[hit] = t.radius[gap[hit].argmin(axis=1)]
         return out
 
     def _beam_motion(self, out: BeamMotion, runs: Runs, row_of: np.ndarray,

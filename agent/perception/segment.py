@@ -156,17 +156,17 @@ def runs_of(inside: np.ndarray, cont: np.ndarray) -> Runs:
     otherwise). Beams inside with cont False start a run."""
     n = inside.shape[0]
     start = inside & ~cont
-    s = np.flatnonzero(start)
+    s = start.nonzero()[0]
     if s.size == 0:
         if n and inside.all():  # a closed ring without a single break
             return Runs(np.arange(n), np.zeros(1, np.int64), np.array([n]))
         return Runs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
     # rotate to the first start: a run across the seam becomes contiguous at the end
-    order = np.flatnonzero(inside)
+    order = inside.nonzero()[0]
     if s[0]:
         k = int(np.searchsorted(order, s[0]))
         order = np.concatenate([order[k:], order[:k]])
-    starts = np.flatnonzero(start[order])
+    starts = start[order].nonzero()[0]
     sizes = np.empty_like(starts)
     np.subtract(starts[1:], starts[:-1], out=sizes[:-1])
     sizes[-1] = order.shape[0] - starts[-1]
@@ -227,7 +227,7 @@ def _iepf_leaves(q: np.ndarray, runs: Runs, candidate: np.ndarray, tol: float, n
     at = np.minimum.reduceat(np.where(cross == peak[g], pos, xs.shape[0]), first)
     leaves: list[tuple[int, int]] = []
     stack: list[tuple[int, int]] = []
-    for k in np.flatnonzero(candidate).tolist():
+    for k in candidate.nonzero()[0].tolist():
         a, b = int(first[k]), int(last[k])
         _iepf_decide(a, b, float(dx[k]), float(dy[k]), float(peak[k]), int(at[k]) - a, tol,
                      l_min2, stack, leaves)
@@ -326,7 +326,7 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
         return mask, mask.copy()
     for a, b in walls:
         mask[st.order[a:b + 1]] = True
-    rest = np.flatnonzero(good & ~mask)
+    rest = (good & ~mask).nonzero()[0]
     on_line = mask.copy()
     if rest.size == 0:
         return mask, on_line

@@ -204,7 +204,7 @@ class Tracker:
         t = self.tracks
         n_c = z.shape[0]
         row_of = np.full(n_c, -1, dtype=np.int64)
-        cand = np.flatnonzero(usable)
+        cand = usable.nonzero()[0]
         if len(t) and cand.size:
             d2, dist = innovation_costs(t.x, t.p, z[cand], var[cand])
             rows, cols = associate(d2, dist, p.gate_chi2, p.gate_max_m)
@@ -236,7 +236,7 @@ class Tracker:
             new_index = np.cumsum(alive) - 1
             row_of = np.where(row_of >= 0, new_index[np.maximum(row_of, 0)], -1)
             t = t.select(alive)
-        born = np.flatnonzero(usable & (row_of < 0))
+        born = (usable & (row_of < 0)).nonzero()[0]
         if born.size:
             t = t.append(self._births(stamp, z[born], var[born], radii[born],
                                       radius_clear[born]))
