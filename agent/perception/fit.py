@@ -50,52 +50,39 @@ def fit_discs(points: np.ndarray, groups: np.ndarray, n_groups: int, r_ref: np.n
     radius held at r_ref); r_init (C,) m starting radius; radii are clamped to
     [r_min, r_max].
     """
-    pts = np.ascontiguousarray(points.T)  # (2, K)
-    x, y = pts[0], pts[1]
+    x, y = points[:, 0], points[:, 1]
     counts = np.bincount(groups, minlength=n_groups).astype(np.float64)
     rho = np.hypot(x, y)
     inv = 1.0 / np.where(rho > 0.0, rho, 1.0)
     ux = np.bincount(groups, x * inv, n_groups)
     uy = np.bincount(groups, y * inv, n_groups)
     near = np.minimum.reduceat(rho, np.searchsorted(groups, np.arange(n_groups)))
-    # state (3, C): cx, cy, r; clipping r is min(max(.)) (what np.clip computes, cheaper)
-    state = np.empty((3, n_groups))
-    r = np.minimum(np.maximum(r_init, r_min), r_max, out=state[2])
+    r = np.clip(r_init, r_min, r_max)
     scale = (near + r) / np.maximum(np.hypot(ux, uy), 1e-12)
-    np.multiply(ux, scale, out=state[0])
-    np.multiply(uy, scale, out=state[1])
+    cx, cy = ux * scale, uy * scale
     a = np.zeros((n_groups, 3, 3))
     a[:, 2, 2] = counts + weight
-    flat_a = a.reshape(n_groups, 9)
     damp = _DAMPING * counts
-    # all eight per-group sums of a step in one bincount: row k of w goes to bins k C + group
-    # (each bin still adds its points in order, exactly as eight bincounts would)
-    k_rows = 8
-    bins = (groups[None, :] + n_groups * np.arange(k_rows)[:, None]).ravel()
-    w = np.empty((k_rows, x.shape[0]))
     for _ in range(iterations):
-        at = state[:, groups]  # cx, cy, r of every point's group
-        dxy = pts - at[:2]
-        d = np.maximum(np.hypot(dxy[0], dxy[1]), 1e-12)
-        # rows: jx, jy, jx^2, jy^2, jx jy, jx e, jy e, e (j = minus d|p - c|/dc;
-        # d(residual)/dr = -1)
-        j = np.divide(dxy, d, out=w[0:2])
-        np.multiply(j, j, out=w[2:4])
-        np.multiply(j[0], j[1], out=w[4])
-        e = np.subtract(d, at[2], out=w[7])
-        np.multiply(j, e, out=w[5:7])
-        sums = np.bincount(bins, w.ravel(), k_rows * n_groups).reshape(k_rows, n_groups)
-        sums[2:4] += damp
-        # J^T J: [[sum jx^2 + damp, sum jx jy, sum jx], [., sum jy^2 + damp, sum jy], [., ., n + w]]
-        flat_a[:, :8] = sums[[2, 4, 0, 4, 3, 1, 0, 1]].T
+        dx, dy = x - cx[groups], y - cy[groups]
+        d = np.maximum(np.hypot(dx, dy), 1e-12)
+        jx, jy = dx / d, dy / d  # minus d|p - c|/dc; d(residual)/dr = -1
+        e = d - r[groups]
+        sx, sy = np.bincount(groups, jx, n_groups), np.bincount(groups, jy, n_groups)
+        a[:, 0, 0] = np.bincount(groups, jx * jx, n_groups) + damp
+        a[:, 1, 1] = np.bincount(groups, jy * jy, n_groups) + damp
+        a[:, 0, 1] = a[:, 1, 0] = np.bincount(groups, jx * jy, n_groups)
+        a[:, 0, 2] = a[:, 2, 0] = sx
+        a[:, 1, 2] = a[:, 2, 1] = sy
         # normal equations with J = [-jx, -jy, -1]: (J^T J) step = -J^T e - prior
-        g = sums[5:8]
-        g[2] -= weight * (state[2] - r_ref)
-        step = np.linalg.solve(a, g.T[:, :, None])[:, :, 0]
-        state[:2] += step[:, :2].T
-        np.minimum(np.maximum(state[2] + step[:, 2], r_min), r_max, out=state[2])
-    at = state[:, groups]
-    e = np.hypot(x - at[0], y - at[1]) - at[2]
+        g = np.stack([np.bincount(groups, jx * e, n_groups),
+                      np.bincount(groups, jy * e, n_groups),
+                      np.bincount(groups, e, n_groups) - weight * (r - r_ref)], axis=1)
+        step = np.linalg.solve(a, g[:, :, None])[:, :, 0]
+        cx, cy = cx + step[:, 0], cy + step[:, 1]
+        r = np.clip(r + step[:, 2], r_min, r_max)
+    d = np.hypot(x - cx[groups], y - cy[groups])
+    e = d - r[groups]
     rms = np.sqrt(np.bincount(groups, e * e, n_groups) / counts)
-    return DiscFit(centres=state[:2].T.copy(), radii=state[2].copy(), rms=rms,
+    return DiscFit(centres=np.stack([cx, cy], axis=1), radii=r, rms=rms,
                    counts=counts.astype(np.int64))
