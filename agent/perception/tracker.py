@@ -38,12 +38,15 @@ def _load_linear_sum_assignment() -> Callable[[np.ndarray], tuple[np.ndarray, np
     name = "scipy.optimize._lsap"
     spec = importlib.machinery.PathFinder.find_spec(
         name, [os.path.join(os.path.dirname(scipy.__file__), "optimize")])
-    if spec is None or spec.loader is None:
-        from scipy.optimize import linear_sum_assignment
-        return linear_sum_assignment
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.linear_sum_assignment
+    if spec is not None and spec.loader is not None:
+        try:
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            return module.linear_sum_assignment
+        except (ImportError, AttributeError):
+            pass
+    from scipy.optimize import linear_sum_assignment
+    return linear_sum_assignment
 
 
 linear_sum_assignment = _load_linear_sum_assignment()
