@@ -56,8 +56,7 @@ def fit_discs(points: np.ndarray, groups: np.ndarray, n_groups: int, r_ref: np.n
     inv = 1.0 / np.where(rho > 0.0, rho, 1.0)
     ux = np.bincount(groups, x * inv, n_groups)
     uy = np.bincount(groups, y * inv, n_groups)
-    near = np.full(n_groups, np.inf)
-    np.minimum.at(near, groups, rho)
+    near = np.minimum.reduceat(rho, np.searchsorted(groups, np.arange(n_groups)))
     r = np.clip(r_init, r_min, r_max)
     scale = (near + r) / np.maximum(np.hypot(ux, uy), 1e-12)
     cx, cy = ux * scale, uy * scale

@@ -10,16 +10,46 @@ before they reach this module.
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.util
 import math
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+import scipy
 
 from agent.perception.params import PerceptionParams
 
 __all__ = ["TrackTable", "Tracker", "associate", "cv_matrices", "cv_predict", "innovation_costs",
            "kf_update"]
+
+def _load_linear_sum_assignment() -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """scipy's Hungarian solver, without ``import scipy.optimize``.
+
+    ``from scipy.optimize import linear_sum_assignment`` runs all of scipy.optimize's
+    ``__init__`` (scipy.linalg, scipy.sparse, ...): about 0.5 s of an agent's 0.9 s
+    start-up, paid by every agent of a fleet starting at once. The solver itself is the
+    compiled module ``scipy.optimize._lsap``, which needs only numpy; it is loaded from
+    its file (the same function object scipy.optimize re-exports). Should scipy move it,
+    the public import is the fallback.
+    """
+    name = "scipy.optimize._lsap"
+    spec = importlib.machinery.PathFinder.find_spec(
+        name, [os.path.join(os.path.dirname(scipy.__file__), "optimize")])
+    if spec is not None and spec.loader is not None:
+        try:
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            return module.linear_sum_assignment
+        except (ImportError, AttributeError):
+            pass
+    from scipy.optimize import linear_sum_assignment
+    return linear_sum_assignment
+
+
+linear_sum_assignment = _load_linear_sum_assignment()
 
 #: cost given to gated-out pairs; any finite cost above every gate works
 _FORBIDDEN = 1e9
@@ -55,7 +85,11 @@ def kf_update(x: np.ndarray, p: np.ndarray, z: np.ndarray,
     b = p[:, 0, 1]
     d = p[:, 1, 1] + var
     det = a * d - b * b
-    s_inv = np.stack([np.stack([d, -b], axis=1), np.stack([-b, a], axis=1)], axis=1)
+    s_inv = np.empty((p.shape[0], 2, 2))
+    s_inv[:, 0, 0] = d
+    s_inv[:, 1, 1] = a
+    np.negative(b, out=s_inv[:, 0, 1])
+    s_inv[:, 1, 0] = s_inv[:, 0, 1]
     s_inv /= det[:, None, None]
     gain = p[:, :, :2] @ s_inv  # (K, 4, 2) = P H^T S^-1
     x_new = x + np.einsum("kij,kj->ki", gain, z - x[:, :2])
@@ -67,11 +101,13 @@ def innovation_costs(x: np.ndarray, p: np.ndarray, z: np.ndarray,
                      var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Squared Mahalanobis distances (T, C) and Euclidean distances (T, C) m between
     predicted track positions x (T, 4), P (T, 4, 4) and measurements z (C, 2), var (C,)."""
-    y = z[None, :, :] - x[:, None, :2]  # (T, C, 2)
-    s = p[:, None, :2, :2] + var[None, :, None, None] * np.eye(2)
-    a, b, d = s[..., 0, 0], s[..., 0, 1], s[..., 1, 1]
+    yx = z[None, :, 0] - x[:, None, 0]  # (T, C)
+    yy = z[None, :, 1] - x[:, None, 1]
+    # S = P_pp + var I per pair; b is P_xy + 0 (as adding var times the identity gives)
+    a = p[:, None, 0, 0] + var[None, :]
+    b = p[:, None, 0, 1] + 0.0
+    d = p[:, None, 1, 1] + var[None, :]
     det = a * d - b * b
-    yx, yy = y[..., 0], y[..., 1]
     d2 = (d * yx * yx - 2.0 * b * yx * yy + a * yy * yy) / det
     return d2, np.hypot(yx, yy)
 
@@ -171,7 +207,7 @@ class Tracker:
         t = self.tracks
         n_c = z.shape[0]
         row_of = np.full(n_c, -1, dtype=np.int64)
-        cand = np.flatnonzero(usable)
+        cand = usable.nonzero()[0]
         if len(t) and cand.size:
             d2, dist = innovation_costs(t.x, t.p, z[cand], var[cand])
             rows, cols = associate(d2, dist, p.gate_chi2, p.gate_max_m)
@@ -203,7 +239,7 @@ class Tracker:
             new_index = np.cumsum(alive) - 1
             row_of = np.where(row_of >= 0, new_index[np.maximum(row_of, 0)], -1)
             t = t.select(alive)
-        born = np.flatnonzero(usable & (row_of < 0))
+        born = (usable & (row_of < 0)).nonzero()[0]
         if born.size:
             t = t.append(self._births(stamp, z[born], var[born], radii[born],
                                       radius_clear[born]))
