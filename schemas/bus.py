@@ -116,9 +116,23 @@ class Inbox:
         self._slots: dict[str, _Slot] = {}
         self._routes: dict[str, tuple[str, type[Message]]] = {}
         self._seq = 0
+        self._fast: dict[str, Callable[[Callable[[], Received]], bool]] = {}
         self.rejected: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self._log = RateLimitedLog(_log, log_interval_s)
+
+    def fast_path(self, name: str,
+                  handler: Callable[[Callable[[], Received]], bool]) -> None:
+        """Offer samples of ``name`` to ``handler`` on the receiving thread when nothing that
+        came before them waits to be drained. ``handler(take)`` returns True if it took the
+        sample (``take()`` decodes and counts it like :meth:`drain`), False to have it
+        filed as usual. Set it before subscribing.
+
+        A consumer that takes its inputs in order (the agent: no pose ahead of an earlier
+        scan) and is idle most of the time so saves a thread wake-up per sample. It must
+        hold, around ``take()`` and what it does with the sample, the lock its
+        drain-and-dispatch holds, and refuse (False) when it cannot get that lock at once."""
+        self._fast[name] = handler
 
     def _callback(self, name: str, model: type[Message],
                   keep_every: int = 0) -> Callable[[zenoh.Sample], None]:
@@ -127,6 +141,10 @@ class Inbox:
                 return
             key = str(sample.key_expr)
             payload = sample.payload.to_bytes()
+            fast = self._fast.get(name)
+            if fast is not None and not self._waiting() and fast(
+                    lambda: self._decode(name, key, model, payload)):
+                return
             with self._lock:
                 slot = self._slots.get(key)
                 if slot is None:
@@ -141,6 +159,24 @@ class Inbox:
             self._wake.set()
 
         return on_sample
+
+    def _waiting(self) -> bool:
+        with self._lock:
+            return any(slot.payload is not None or slot.backlog
+                       for slot in self._slots.values())
+
+    def _decode(self, name: str, key: str, model: type[Message], payload: bytes) -> Received:
+        try:
+            msg = decode(payload, model)
+        except DecodeError as err:
+            reason = f"{name}/{err.reason}"
+            with self._lock:
+                self.rejected[reason] += 1
+            self._log.warning(reason, f"rejected {key}: {err}")
+            return Received(name, key, None, err)
+        with self._lock:
+            self.received[name] += 1
+        return Received(name, key, msg, None)
 
     def wait(self, timeout_s: float | None) -> bool:
         """Block until a new sample arrived (True) or the timeout passed (False)."""
@@ -165,19 +201,8 @@ class Inbox:
                     taken.append((slot.seq, key, slot.name, slot.model, slot.payload))
                     slot.payload = None
         taken.sort(key=lambda item: item[0])
-        out: list[Received] = []
-        for _, key, name, model, payload in taken:
-            try:
-                msg = decode(payload, model)
-            except DecodeError as err:
-                reason = f"{name}/{err.reason}"
-                self.rejected[reason] += 1
-                self._log.warning(reason, f"rejected {key}: {err}")
-                out.append(Received(name, key, None, err))
-                continue
-            self.received[name] += 1
-            out.append(Received(name, key, msg, None))
-        return out
+        return [self._decode(name, key, model, payload)
+                for _, key, name, model, payload in taken]
 
 
 @dataclass(frozen=True)
