@@ -21,7 +21,7 @@ from sim_world.contract import PlanLike as ContractPlan
 from sim_world.errors import DuplicateBodyError, SimError, UnknownBodyError, WorldConfigError
 from sim_world.geometry import StaticMap, disc_clearance_to_map, free_spawn_pose
 from sim_world.humans import WaypointWalker, waypoint_velocity
-from sim_world.lidar import LidarSpec, cast_scans
+from sim_world.lidar import LidarSpec, ScanGeometry, cast_scans
 from sim_world.metrics import CollisionEvent, MetricsAccumulator
 from sim_world.physics import unicycle_kernel, wrap_angle
 from sim_world.social import Discs, make_social_force
@@ -119,6 +119,7 @@ class World:
             raise WorldConfigError(f"command_timeout_s must be >= 0, got {command_timeout_s}")
         self.smap = smap
         self.lidar = lidar
+        self._scan_geometry: ScanGeometry | None = None  # built by the first scans call
         self.dt = 1.0 / physics_hz
         self.scan_period = 1.0 / scan_rate_hz
         self.command_timeout_s = command_timeout_s
@@ -367,7 +368,11 @@ class World:
         discs = np.empty((len(self._specs), 3))
         discs[:, :2] = self._poses[:, :2]
         discs[:, 2] = self._radii
-        return cast_scans(self._poses[idx], self.lidar, discs, idx, self.smap, self._rng)
+        geo = self._scan_geometry
+        if geo is None or not geo.fits(self.lidar, self.smap):
+            # per-map beam and segment quantities, rebuilt if lidar or smap is replaced
+            geo = self._scan_geometry = ScanGeometry.build(self.lidar, self.smap)
+        return cast_scans(self._poses[idx], self.lidar, discs, idx, self.smap, self._rng, geo)
 
     def snapshot(self) -> WorldSnapshot:
         return WorldSnapshot(
