@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sim_world.lidar_few import COLLINEAR, CROSSING, DISC, FEW_PAIRS, Group, few_runs
+
 if TYPE_CHECKING:
     from sim_world.geometry import StaticMap
     from sim_world.lidar import LidarSpec
@@ -56,6 +58,7 @@ class ScanGeometry:
     inc: float  # rad between beams; 1.0 with a single beam (every pair takes every beam)
     single: bool
     off0: float  # angle_min + _ANGLE_PAD
+    pad2: float  # 2 _ANGLE_PAD
     cutoff: float  # m, range_max + 12 noise sigmas
     map_abs: float  # max |coordinate| of the map's circles (x, y) and segments
     circles: np.ndarray  # (C, 3)
@@ -65,6 +68,7 @@ class ScanGeometry:
     ey: np.ndarray
     e2: np.ndarray
     elen: np.ndarray
+    seg_rows: tuple[tuple[float, ...], ...]  # (sx, sy, ex, ey, e2, elen) per segment
 
     @classmethod
     def build(cls, spec: LidarSpec, smap: StaticMap) -> ScanGeometry:
@@ -73,21 +77,27 @@ class ScanGeometry:
         ey = segs[:, 3] - segs[:, 1]
         map_abs = max(_max_abs(smap.circles[:, :2]), _max_abs(segs))
         inc = spec.angle_increment
+        sx, sy, e2, elen = segs[:, 0].copy(), segs[:, 1].copy(), ex * ex + ey * ey, np.hypot(ex, ey)
+        rows = tuple(zip(*(v.tolist() for v in (sx, sy, ex, ey, e2, elen)), strict=True))
         return cls(spec=spec, smap=smap, angles=spec.angles(), beams=spec.beams,
                    inc=inc if inc > 0.0 else 1.0, single=not inc > 0.0,
-                   off0=spec.angle_min + _ANGLE_PAD,
+                   off0=spec.angle_min + _ANGLE_PAD, pad2=2.0 * _ANGLE_PAD,
                    cutoff=spec.range_max + _NOISE_SIGMAS * spec.noise_std, map_abs=map_abs,
-                   circles=smap.circles, sx=segs[:, 0].copy(), sy=segs[:, 1].copy(), ex=ex,
-                   ey=ey, e2=ex * ex + ey * ey, elen=np.hypot(ex, ey))
+                   circles=smap.circles, sx=sx, sy=sy, ex=ex, ey=ey, e2=e2, elen=elen,
+                   seg_rows=rows)
 
     def fits(self, spec: LidarSpec, smap: StaticMap) -> bool:
         return self.spec is spec and self.smap is smap
 
 
 def pruned_ranges(
-    p: np.ndarray, d: np.ndarray, idx: np.ndarray, geo: ScanGeometry
+    p: np.ndarray, d: np.ndarray, idx: np.ndarray, geo: ScanGeometry, few: bool | None = None
 ) -> np.ndarray:
-    """(R, B) float64 true ranges (inf: no return) of checked poses, discs, self indices."""
+    """(R, B) float64 true ranges (inf: no return) of checked poses, discs, self indices.
+
+    few: work out pairs and runs in Python (True) or as arrays (False); None: Python up to
+    ``FEW_PAIRS`` (robot, primitive) pairs. Both give the same bits (tested).
+    """
     n_r, beams = p.shape[0], geo.beams
     theta = p[:, 2:3] + geo.angles[None, :]
     dirs = np.empty((2, n_r * beams))
@@ -101,48 +111,63 @@ def pruned_ranges(
     tol = _NEAR_REL * scale
     reach = geo.cutoff + tol
     rounds = np.vstack([d, geo.circles]) if geo.circles.shape[0] else d
+    pairs = n_r * (rounds.shape[0] + geo.sx.shape[0])
+    if pairs == 0:
+        return out.reshape(n_r, beams)
+    runs = few_runs if (pairs <= FEW_PAIRS if few is None else few) else _vector_runs
+    flat, groups = runs(p, rounds, idx, geo, reach, tol)
+    dd = np.take(dirs, flat, axis=1)  # not dirs[:, flat]: that is several times slower
+    ts = []
+    for kind, t0, t1, v in groups:
+        dx, dy = dd[0, t0:t1], dd[1, t0:t1]
+        if kind == DISC:
+            ts.append(disc_t(dx, dy, v[0], v[1], v[2]))
+        elif kind == CROSSING:
+            ts.append(crossing_t(dx, dy, *v))
+        else:
+            ts.append(segment_t(dx, dy, *v[:5]))
+    if ts:
+        np.minimum.at(out, flat, ts[0] if len(ts) == 1 else np.concatenate(ts))
+    return out.reshape(n_r, beams)
+
+
+def _vector_runs(
+    p: np.ndarray, rounds: np.ndarray, idx: np.ndarray, geo: ScanGeometry, reach: float,
+    tol: float,
+) -> tuple[np.ndarray, list[Group]]:
+    """The triples to evaluate, pairs and runs computed as arrays (for many pairs)."""
     # per kind: kernel values (k, P), robot (P,), [yaw, start, width] (3, P), every beam (P,)
     kinds = []
     if rounds.shape[0]:
         kinds.append(_disc_pairs(p, rounds, idx, reach, tol))
     if geo.sx.shape[0]:
         kinds.append(_segment_pairs(p, geo, reach, tol))
-    if not kinds:
-        return out.reshape(n_r, beams)
     if len(kinds) == 1:
         robot, q, every = kinds[0][1:]
     else:
         robot, q, every = (np.concatenate([k[i] for k in kinds], axis=-1) for i in (1, 2, 3))
     n_d = kinds[0][0].shape[1] if rounds.shape[0] else 0
-    spans = [(0, n_d)] if rounds.shape[0] else []  # pairs of each group, in run order
+    spans = [(0, n_d, DISC)] if rounds.shape[0] else []  # pairs of each group, in run order
     segs = None
     if geo.sx.shape[0]:
         near = kinds[-1][3]
         if np.count_nonzero(near):  # segments through the sensor: full kernel, own group
             segs = np.concatenate([np.flatnonzero(~near), np.flatnonzero(near)])
             n_far = segs.size - int(np.count_nonzero(near))
-            spans += [(n_d, n_d + n_far), (n_d + n_far, every.size)]
+            spans += [(n_d, n_d + n_far, CROSSING), (n_d + n_far, every.size, COLLINEAR)]
         else:
-            spans.append((n_d, every.size))
+            spans.append((n_d, every.size, CROSSING))
     flat, ends, pair = _beam_runs(q, every, robot, spans, segs, n_d, geo)
-    dd = dirs[:, flat]
-    ts = []
+    groups: list[Group] = []
     r0 = t0 = 0  # first run, first triple of the group
-    for g, (lo, hi) in enumerate(spans):
+    for lo, hi, kind in spans:
         r1 = r0 + 2 * (hi - lo)
         t1 = int(ends[r1 - 1]) if r1 else 0
         cn = np.diff(ends[r0:r1], prepend=t0)  # the group's run lengths
-        if rounds.shape[0] and g == 0:
-            v = kinds[0][0][:, pair[r0:r1]].repeat(cn, axis=1)
-            ts.append(disc_t(dd[0, t0:t1], dd[1, t0:t1], v[0], v[1], v[2]))
-        else:
-            v = kinds[-1][0][:, pair[r0:r1] - n_d].repeat(cn, axis=1)
-            far = g == len(spans) - 1 if segs is None else g == len(spans) - 2
-            kernel = crossing_t if far else segment_t
-            ts.append(kernel(dd[0, t0:t1], dd[1, t0:t1], *(v if far else v[:5])))
+        vals, first = (kinds[0][0], 0) if kind == DISC else (kinds[-1][0], n_d)
+        groups.append((kind, t0, t1, np.take(vals, pair[r0:r1] - first, axis=1).repeat(cn, axis=1)))
         r0, t0 = r1, t1
-    np.minimum.at(out, flat, ts[0] if len(ts) == 1 else np.concatenate(ts))
-    return out.reshape(n_r, beams)
+    return flat, groups
 
 
 def _disc_pairs(
@@ -159,7 +184,7 @@ def _disc_pairs(
     rows = (idx >= 0).nonzero()[0]
     keep[rows, idx[rows]] = False
     fk = keep.ravel().nonzero()[0]
-    v = g.reshape(3, -1)[:, fk]
+    v = np.take(g.reshape(3, -1), fk, axis=1)
     relx, rely, dist = v
     ri, ki = np.divmod(fk, n_k)
     r = rounds[:, 2][ki]
@@ -188,7 +213,7 @@ def _segment_pairs(
     u = np.maximum(-(ax * ex + ay * ey) / geo.e2[None, :], 0.0)
     np.minimum(u, 1.0, out=u)
     fk = (np.hypot(ax + u * ex, ay + u * ey) <= reach).ravel().nonzero()[0]
-    v = g.reshape(6, -1)[:, fk]
+    v = np.take(g.reshape(6, -1), fk, axis=1)
     ax, ay, ex, ey, elen, num_t = v
     ri = fk // n_s
     bx, by = ax + ex, ay + ey  # far end from the origin
@@ -208,7 +233,7 @@ def _beam_runs(
     q: np.ndarray,
     every: np.ndarray,
     robot: np.ndarray,
-    spans: list[tuple[int, int]],
+    spans: list[tuple[int, int, int]],
     segs: np.ndarray | None,
     n_d: int,
     geo: ScanGeometry,
@@ -227,7 +252,7 @@ def _beam_runs(
     if geo.single:  # a single beam: no interval arithmetic
         every = np.ones_like(every)
     off = np.mod(q[1] - q[0] - geo.off0, _TWO_PI)  # [0, 2 pi)
-    end = off + q[2] + 2.0 * _ANGLE_PAD
+    end = off + q[2] + geo.pad2
     lohi = np.empty((2, 2, n))
     lohi[0, 0], lohi[1, 0] = off, end
     np.subtract(off, _TWO_PI, out=lohi[0, 1])
@@ -245,8 +270,8 @@ def _beam_runs(
     ar = np.arange(n)
     if segs is not None:
         ar[n_d:] = segs + n_d
-    order = np.concatenate([x for a, b in spans for x in (ar[a:b], ar[a:b] + n)])
-    lo, hi = lohi.reshape(2, 2 * n)[:, order]
+    order = np.concatenate([x for a, b, _ in spans for x in (ar[a:b], ar[a:b] + n)])
+    lo, hi = np.take(lohi.reshape(2, 2 * n), order, axis=1)
     counts = np.maximum(hi - lo + 1.0, 0.0).astype(np.int64)
     ends = counts.cumsum()
     total = int(ends[-1]) if ends.size else 0
