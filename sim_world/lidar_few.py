@@ -48,33 +48,36 @@ def few_runs(
     """
     beams, inc, off0, pad2, single = geo.beams, geo.inc, geo.off0, geo.pad2, geo.single
     last = beams - 1
-    # per kernel: [pieces, wrapped pieces] of run starts, run lengths, values
-    starts: list[list[list[int]]] = [[[], []] for _ in range(3)]
-    counts: list[list[list[int]]] = [[[], []] for _ in range(3)]
-    values: list[list[list[float]]] = [[[], []] for _ in range(3)]
+    # per kernel: (first flat index, length) of each run and its values, pieces and then
+    # the pieces wrapped past beam B - 1
+    runs: list[list[tuple[int, int]]] = [[], [], []]
+    wraps: list[list[tuple[int, int]]] = [[], [], []]
+    run_vals: list[list[float]] = [[], [], []]
+    wrap_vals: list[list[float]] = [[], [], []]
 
-    def add(kind: int, row: int, yaw: float, start: float, width: float, every: bool,
+    def add(kind: int, row: int, yaw: float, start: float, width: float,
             vals: tuple[float, ...]) -> None:
-        if every:
-            starts[kind][0].append(row)
-            counts[kind][0].append(beams)
-            values[kind][0].extend(vals)
-            return
-        off = (start - yaw - off0) % _TWO_PI
+        """The runs of the beams in [start, start + width] padded (as in _beam_runs)."""
+        off = (start - yaw - off0) % _TWO_PI  # [0, 2 pi]: the piece starts at beam >= 0
         end = off + width + pad2
-        for w, (a, b) in enumerate(((off, end), (off - _TWO_PI, end - _TWO_PI))):
-            lo, hi = max(math.ceil(a / inc), 0), min(math.floor(b / inc), last)
-            if hi >= lo:
-                starts[kind][w].append(row + lo)
-                counts[kind][w].append(hi - lo + 1)
-                values[kind][w].extend(vals)
+        lo, hi = math.ceil(off / inc), math.floor(end / inc)
+        if hi > last:
+            hi = last
+        if hi >= lo:
+            runs[kind].append((row + lo, hi - lo + 1))
+            run_vals[kind].extend(vals)
+        hi = math.floor((end - _TWO_PI) / inc)  # the wrapped piece starts at beam 0
+        if hi >= 0:
+            wraps[kind].append((row, min(hi, last) + 1))
+            wrap_vals[kind].extend(vals)
 
     own = idx.tolist()
     discs = rounds.tolist()
     for i, (px, py, yaw) in enumerate(p.tolist()):
         row = i * beams
+        mine = own[i]
         for k, (cx, cy, r) in enumerate(discs):
-            if k == own[i]:
+            if k == mine:
                 continue
             relx, rely = cx - px, cy - py
             dist = math.hypot(relx, rely)
@@ -82,14 +85,16 @@ def few_runs(
                 continue
             c = relx * relx + rely * rely - r * r
             if dist <= r + tol or single:  # inside or on the rim: every beam
-                add(DISC, row, yaw, 0.0, 0.0, True, (relx, rely, c))
+                runs[DISC].append((row, beams))
+                run_vals[DISC].extend((relx, rely, c))
             else:
-                half = math.asin(min(r / dist, 1.0))
-                add(DISC, row, yaw, math.atan2(rely, relx) - half, 2.0 * half, False,
-                    (relx, rely, c))
+                ratio = r / dist
+                half = math.asin(ratio if ratio < 1.0 else 1.0)
+                add(DISC, row, yaw, math.atan2(rely, relx) - half, 2.0 * half, (relx, rely, c))
         for sx, sy, ex, ey, e2, elen in geo.seg_rows:
             ax, ay = sx - px, sy - py
-            u = min(max(-(ax * ex + ay * ey) / e2, 0.0), 1.0)
+            u = -(ax * ex + ay * ey) / e2
+            u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
             if not math.hypot(ax + u * ex, ay + u * ey) <= reach:
                 continue
             num_t = ax * ey - ay * ex  # cross(a, e)
@@ -97,28 +102,28 @@ def few_runs(
             near = abs(num_t) <= tol * elen  # on (or by) the segment's line: full kernel
             kind = COLLINEAR if near else CROSSING
             if near or single:
-                add(kind, row, yaw, 0.0, 0.0, True, vals)
+                runs[kind].append((row, beams))
+                run_vals[kind].extend(vals)
                 continue
             bx, by = ax + ex, ay + ey  # far end from the origin
             a1 = math.atan2(ay, ax)
             sweep = math.atan2(ax * by - ay * bx, ax * bx + ay * by)  # end 1 -> end 2
-            add(kind, row, yaw, a1 if sweep >= 0.0 else a1 + sweep, abs(sweep), False, vals)
-    order = [(g, w) for g in range(3) for w in range(2)]
-    lengths = np.array([n for g, w in order for n in counts[g][w]], dtype=np.int64)
-    if lengths.size == 0:
+            add(kind, row, yaw, a1 if sweep >= 0.0 else a1 + sweep, abs(sweep), vals)
+    every_run = [r for g in range(3) for r in runs[g] + wraps[g]]
+    if not every_run:
         return np.empty(0, dtype=np.int64), []
+    first, lengths = np.array(every_run, dtype=np.int64).T
     ends = lengths.cumsum()
-    first = np.array([s for g, w in order for s in starts[g][w]], dtype=np.int64)
     flat = (first - (ends - lengths)).repeat(lengths) + np.arange(int(ends[-1]))
     groups: list[Group] = []
     r0 = t0 = 0
     for g in range(3):
-        n = len(counts[g][0]) + len(counts[g][1])
+        n = len(runs[g]) + len(wraps[g])
         if n == 0:
             continue
         r1 = r0 + n
         t1 = int(ends[r1 - 1])
-        v = np.array(values[g][0] + values[g][1]).reshape(n, _WIDTH[g]).T
+        v = np.array(run_vals[g] + wrap_vals[g]).reshape(n, _WIDTH[g]).T
         groups.append((g, t0, t1, v.repeat(lengths[r0:r1], axis=1)))
         r0, t0 = r1, t1
     return flat, groups

@@ -107,7 +107,7 @@ def pruned_ranges(
     out.fill(np.inf)
     if n_r == 0:
         return out.reshape(0, beams)
-    scale = 1.0 + max(_max_abs(p[:, :2]), _max_abs(d[:, :2]), geo.map_abs)
+    scale = 1.0 + max(float(np.abs(np.concatenate([p[:, :2], d[:, :2]])).max()), geo.map_abs)
     tol = _NEAR_REL * scale
     reach = geo.cutoff + tol
     rounds = np.vstack([d, geo.circles]) if geo.circles.shape[0] else d
