@@ -30,8 +30,10 @@ __all__ = ["COLLINEAR", "CROSSING", "DISC", "FEW_PAIRS", "Group", "few_runs"]
 DISC, CROSSING, COLLINEAR = 0, 1, 2
 #: (kernel, first triple, end triple, per-triple values (k, T)), in minimum.at order
 Group = tuple[int, int, int, np.ndarray]
-#: up to this many (robot, primitive) pairs the Python loop is faster than the arrays
-FEW_PAIRS = 96
+#: up to this many (robot, primitive) candidate pairs the Python loop is used. Measured
+#: break-even: ~100 candidates when all are in range (swap8, 8 robots: 0.52 vs 0.58 ms),
+#: ~350 when most are out of range (64-robot circle, 4 robots: 0.43 vs 0.51 ms)
+FEW_PAIRS = 160
 _TWO_PI = 2.0 * math.pi
 _WIDTH = (3, 6, 6)  # values per run of each kernel
 
