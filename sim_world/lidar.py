@@ -9,6 +9,8 @@ primitive's angular interval as seen from the robot (padded by ``_ANGLE_PAD``) s
 beams to intersect, and only those (robot, beam, primitive) triples are evaluated, with the
 same elementwise kernels as the brute-force :func:`cast_scans_dense` (robots x beams x
 primitives), which is kept as the reference the fast path is tested and benchmarked against.
+The pruning and the kernels live in :mod:`sim_world.lidar_prune` (and, for scans of few
+robots, :mod:`sim_world.lidar_few`).
 """
 
 from __future__ import annotations

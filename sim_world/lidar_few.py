@@ -2,8 +2,9 @@
 
 A scan of one or two robots in an 8-body world has a few dozen (robot, primitive) pairs:
 working them out as arrays costs ~60 numpy calls of fixed overhead (~1-3 us each), more than
-the arithmetic itself, so below ``FEW_PAIRS`` pairs :func:`sim_world.lidar_prune.pruned_ranges`
-uses :func:`few_runs`, a loop over the pairs, and keeps numpy for the per-triple kernels.
+the arithmetic itself, so up to ``FEW_PAIRS`` candidate pairs
+:func:`sim_world.lidar_prune.pruned_ranges` uses :func:`few_runs`, a loop over the pairs, and
+keeps numpy for the per-triple kernels.
 
 Bits: every value a kernel sees (relx, rely, c, ax, ay, num_t, and the segment edges and
 lengths taken from :class:`~sim_world.lidar_prune.ScanGeometry`) is the same sequence of

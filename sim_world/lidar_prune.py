@@ -4,8 +4,10 @@ Split from :mod:`sim_world.lidar`, which keeps the sensor model, the public entr
 the brute-force reference. A scan of a few robots evaluates a few thousand triples, so its
 cost is the fixed count of numpy calls, not arithmetic: :class:`ScanGeometry` holds what
 depends only on the beam layout and the map (beam angles, segment edges and lengths, the
-map's coordinate scale), and :func:`pruned_ranges` expands the discs' and the segments'
-angular intervals in one pass and gathers per-pair values with one ``take`` per kind.
+map's coordinate scale); up to ``FEW_PAIRS`` candidate (robot, primitive) pairs the pairs
+and beam runs are worked out in Python floats (:mod:`sim_world.lidar_few`), beyond that as
+arrays (:func:`_vector_runs`: discs and segments expanded in one pass, per-pair values
+gathered with one ``take`` per kind); the per-triple kernels are numpy in both cases.
 
 Every value that reaches the output is computed by the same elementwise expressions, on the
 same operands, as before this split (gathers and reorderings only move values), and the
@@ -96,7 +98,8 @@ def pruned_ranges(
     """(R, B) float64 true ranges (inf: no return) of checked poses, discs, self indices.
 
     few: work out pairs and runs in Python (True) or as arrays (False); None: Python up to
-    ``FEW_PAIRS`` (robot, primitive) pairs. Both give the same bits (tested).
+    ``FEW_PAIRS`` candidate (robot, primitive) pairs, R (K + C + S). Both give the same
+    bits (test_sim_perf_lidar_paths.py).
     """
     n_r, beams = p.shape[0], geo.beams
     theta = p[:, 2:3] + geo.angles[None, :]
