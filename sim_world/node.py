@@ -304,7 +304,7 @@ class SimNode:
     def frames_captured(self) -> int:
         return self._frame_number
 
-    def _deliver_lockstep(self, stop: threading.Event) -> None:
+    def _deliver_lockstep(self, scans: list[str], stop: threading.Event) -> None:
         """Publish what the wire releases now; wait for the answers it makes certain.
 
         Each frame is answered before the next goes out; a scan goes out once its robot has
@@ -312,13 +312,23 @@ class SimNode:
         and their plans are awaited with the next frame's pose answers, so the agents plan
         in parallel with each other, with physics and with the next frame's journey; a
         second scan of one robot waits for the first one's plan (an agent keeps only the
-        newest message of a key, so it would never see the first)."""
-        for item in self._released():
+        newest message of a key, so it would never see the first).
+
+        The ``scans`` due now are cast while the first frame's answers travel (the world
+        does not move before physics steps); they join the wire right after the frame."""
+        released = self._released()
+        for item in released:
+            if isinstance(item, ScanDelivery):
+                self.ledger.hold(item)
+        for item in released:
             if isinstance(item, FrameDelivery):
                 self.out.delivery(item)
                 answering = self.ledger.frame(item, self.robot_ids)
                 if self._state_due:  # built while the frame's answers travel
                     self._publish_state()
+                if scans:
+                    self._capture_scans(scans)
+                    scans = []
                 self._await_commands(answering, item.stamp, stop)
                 # The plans of the scans sent since the last frame were computed while
                 # physics stepped and this frame travelled. Each agent planned before it
@@ -328,7 +338,9 @@ class SimNode:
                 # callbacks, schemas.bus.Bus), so the scan comes first.
                 self._await_plans(stop)
                 self._adopt_plans()
-            else:
+        self._capture_scans(scans)
+        for item in self._released():  # the scans just cast; frames were captured before
+            if isinstance(item, ScanDelivery):
                 self.ledger.hold(item)
         batch: set[str] = set()
         for item in self.ledger.ready():
@@ -372,13 +384,13 @@ class SimNode:
             # has its pose at the scan stamp exactly and no step costs an extra round trip.
             self._pending_scans.extend(r for r in world.due_scans()
                                        if r not in self._pending_scans)
+            scans: list[str] = []
             if frame_step:
                 self._capture_frame()
-                self._capture_scans(self._pending_scans)
-                self._pending_scans = []
+                scans, self._pending_scans = self._pending_scans, []
             t1 = clock()
             self.wall["sensors"] += t1 - t0
-            self._deliver_lockstep(stop)
+            self._deliver_lockstep(scans, stop)
             t0 = clock()
             self.wall["answers"] += t0 - t1
         else:
