@@ -116,6 +116,8 @@ class Inbox:
         self._slots: dict[str, _Slot] = {}
         self._routes: dict[str, tuple[str, type[Message]]] = {}
         self._seq = 0
+        self._unread = 0  # samples filed since the last drain
+        self._want = 1  # wake the consumer once this many are unread
         self._fast: dict[str, Callable[[Callable[[], Received]], bool]] = {}
         self.rejected: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
@@ -156,7 +158,10 @@ class Inbox:
                 else:
                     slot.payload = payload
                     slot.seq = self._seq
-            self._wake.set()
+                self._unread += 1
+                wake = self._unread >= self._want
+            if wake:
+                self._wake.set()
 
         return on_sample
 
@@ -178,9 +183,20 @@ class Inbox:
             self.received[name] += 1
         return Received(name, key, msg, None)
 
-    def wait(self, timeout_s: float | None) -> bool:
-        """Block until a new sample arrived (True) or the timeout passed (False)."""
-        woke = self._wake.wait(timeout_s)
+    def wait(self, timeout_s: float | None, at_least: int = 1) -> bool:
+        """Block until a new sample arrived (True) or the timeout passed (False).
+
+        ``at_least=N``: until N samples are unread (or :meth:`notify`), for a consumer that
+        knows how many answers it waits for: one wake-up instead of N."""
+        with self._lock:
+            if at_least > 1 and self._unread >= at_least:
+                return True
+            self._want = max(1, at_least)
+        try:
+            woke = self._wake.wait(timeout_s)
+        finally:
+            with self._lock:
+                self._want = 1
         self._wake.clear()
         return woke
 
@@ -200,6 +216,7 @@ class Inbox:
                 elif slot.payload is not None:
                     taken.append((slot.seq, key, slot.name, slot.model, slot.payload))
                     slot.payload = None
+            self._unread = 0
         taken.sort(key=lambda item: item[0])
         return [self._decode(name, key, model, payload)
                 for _, key, name, model, payload in taken]

@@ -245,7 +245,7 @@ class SimNode:
                 _log.warning("lockstep: no cmd_vel answer for t=%.3f from %s (last answers %s)",
                              stamp, sorted(pending), last)
                 return
-            self.inbox.wait(remaining)
+            self.inbox.wait(remaining, at_least=len(pending))  # one wake-up, not one each
             pending -= self._apply(self.inbox.drain(), stamp)
 
     def _await_plans(self, stop: threading.Event) -> None:
@@ -269,7 +269,7 @@ class SimNode:
                 for rid in owed:
                     self.ledger.forget(rid)
                 return
-            self.inbox.wait(remaining)
+            self.inbox.wait(remaining, at_least=len(owed))
             self._apply(self.inbox.drain(), None)
 
     # -- outputs ----------------------------------------------------------------------
