@@ -15,8 +15,6 @@ import math
 import sys
 import threading
 import time
-from array import array
-from collections.abc import MutableSequence
 from dataclasses import dataclass
 from datetime import datetime
 from importlib import resources
@@ -33,7 +31,7 @@ from schemas.connect import DEFAULT_NAMESPACE, stop_on_signals
 from schemas.errors import SchemaError
 from schemas.faults import load_faults
 from schemas.keys import KeySpace, validate_namespace
-from schemas.messages import AgentStatus, Goal, PlanInfo, SimEvent, WorldState
+from schemas.messages import AgentStatus, Goal, SimEvent, WorldState
 from schemas.scenario import (
     RobotConfig,
     Scenario,
@@ -100,14 +98,13 @@ def prepare_run(scenario: Scenario, out_dir: Path) -> Path:
     return scenario_file
 
 
-def _planner_summary(compute_ms: MutableSequence[float], statuses: dict[str, AgentStatus]) -> dict:
-    values = np.asarray(compute_ms, dtype=float)
-    return {
-        "plans": int(values.size),
-        "compute_ms_median": float(np.median(values)) if values.size else 0.0,
-        "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
-        "deadline_misses": int(sum(s.deadline_misses for s in statuses.values())),
-    }
+def _planner_summary(world: dict, statuses: dict[str, AgentStatus]) -> dict:
+    """sim_world counts every plan's compute time (it receives every PlanInfo anyway); the
+    agents' statuses say how many plans missed their deadline."""
+    planner = {"plans": 0, "compute_ms_median": 0.0, "compute_ms_p99": 0.0,
+               **world.get("planner", {})}
+    planner["deadline_misses"] = int(sum(s.deadline_misses for s in statuses.values()))
+    return planner
 
 
 def run_session(plan: RunPlan, stop: threading.Event) -> int:
@@ -120,7 +117,6 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
     group = ProcessGroup(plan.out_dir / "logs")
     view = RunView(scenario.name, [r.id for r in scenario.robots],
                    {r.id: tuple(r.goal) for r in scenario.robots}, scenario.lockstep)
-    compute_ms = array("d")  # every plan's time; 8 bytes each, for long runs
     outcome = "stopped"
     with zenoh.open(router_config(endpoint)) as session:
         bus = Bus(session, keys)
@@ -128,8 +124,6 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
         bus.subscribe(inbox, keys.sim_state(), WorldState, "state")
         bus.subscribe(inbox, keys.sim_events(), SimEvent, "event", keep_every=4096)
         bus.subscribe(inbox, keys.robot_status("*"), AgentStatus, "status")
-        # every plan's compute time, for metrics.json; a backlog bounded per robot
-        bus.subscribe(inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=256)
         goal_pubs = {r.id: bus.latched_publisher(keys.robot_goal(r.id), Goal)
                      for r in scenario.robots}
         goals = {r.id: _goal_text(r) for r in scenario.robots}
@@ -149,15 +143,15 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
             group.start("sim_world", insetnav_argv(
                 "sim", str(scenario_file), "--out", str(plan.out_dir),
                 *(["--lockstep"] if scenario.lockstep else []), *connect))
-            outcome = _monitor(plan, inbox, group, view, compute_ms, stop, patrol)
+            outcome = _monitor(plan, inbox, group, view, stop, patrol)
         finally:
             group.stop(["sim_world"], timeout_s=10.0)
             group.stop([n for n in group.children if n.startswith("agent_")])
-            _drain(inbox, view, compute_ms, settle_s=0.5)
+            _drain(inbox, view, settle_s=0.5)
             group.stop(["recorder"], timeout_s=30.0)  # flushes and closes run.mcap
             group.shutdown()
             bus.close()
-    code = _write_metrics(plan, view, compute_ms, outcome, patrol)
+    code = _write_metrics(plan, view, outcome, patrol)
     if plan.record and (plan.out_dir / RECORDING).exists():
         _report(plan.out_dir)
     return code
@@ -201,15 +195,14 @@ def _goal_text(robot: RobotConfig) -> tuple[str, str]:
     return (format(robot.goal[0], ".9f"), format(robot.goal[1], ".9f"))
 
 
-def _drain(inbox: Inbox, view: RunView, compute_ms: MutableSequence[float],
-           settle_s: float) -> None:
+def _drain(inbox: Inbox, view: RunView, settle_s: float) -> None:
     deadline = time.monotonic() + settle_s
     while time.monotonic() < deadline:
         inbox.wait(0.05)
-        _absorb(inbox, view, compute_ms)
+        _absorb(inbox, view)
 
 
-def _absorb(inbox: Inbox, view: RunView, compute_ms: MutableSequence[float]) -> str | None:
+def _absorb(inbox: Inbox, view: RunView) -> str | None:
     """Fold new samples into the view; return "finished"/"timeout" when the sim says so."""
     ended = None
     for item in inbox.drain():
@@ -218,9 +211,6 @@ def _absorb(inbox: Inbox, view: RunView, compute_ms: MutableSequence[float]) -> 
             view.world = msg
         elif isinstance(msg, AgentStatus):
             view.statuses[msg.robot_id] = msg
-        elif isinstance(msg, PlanInfo):
-            if msg.status != "holding" or msg.compute_ms > 0:
-                compute_ms.append(msg.compute_ms)
         elif isinstance(msg, SimEvent):
             if msg.kind == "collision":
                 view.collisions.append(msg)
@@ -232,7 +222,7 @@ def _absorb(inbox: Inbox, view: RunView, compute_ms: MutableSequence[float]) -> 
 
 
 def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
-             compute_ms: MutableSequence[float], stop: threading.Event,
+             stop: threading.Event,
              patrol: Patrol | None) -> str:
     started = time.monotonic()
     live = None
@@ -245,7 +235,7 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
         while not stop.is_set():
             inbox.wait(0.1)
             view.wall_elapsed_s = time.monotonic() - started
-            ended = _absorb(inbox, view, compute_ms)
+            ended = _absorb(inbox, view)
             if patrol is not None and view.world is not None:
                 patrol.update(view.world, view)
             if live is not None:
@@ -268,7 +258,7 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
             live.stop()
 
 
-def _write_metrics(plan: RunPlan, view: RunView, compute_ms: MutableSequence[float], outcome: str,
+def _write_metrics(plan: RunPlan, view: RunView, outcome: str,
                    patrol: Patrol | None) -> int:
     world_file = plan.out_dir / "world_metrics.json"
     if not world_file.exists():
@@ -276,7 +266,7 @@ def _write_metrics(plan: RunPlan, view: RunView, compute_ms: MutableSequence[flo
               file=sys.stderr)
         return 1
     metrics = json.loads(world_file.read_text())
-    metrics["planner"] = _planner_summary(compute_ms, view.statuses)
+    metrics["planner"] = _planner_summary(metrics, view.statuses)
     rejected = metrics.get("messages", {}).get("rejected", 0)
     rejected += sum(sum(s.rejected.values()) for s in view.statuses.values())
     metrics["messages"] = {"rejected": int(rejected)}

@@ -29,6 +29,7 @@ import logging
 import sys
 import threading
 import time
+from array import array
 from collections import Counter
 from pathlib import Path
 
@@ -94,9 +95,9 @@ class SimNode:
         bus.subscribe(self.inbox, keys.robot_cmd_vel("*"), Twist2D, "cmd_vel",
                       keep_every=backlog)
         bus.subscribe(self.inbox, keys.human_cmd_vel("*"), Twist2D, "human_cmd_vel")
-        # plans: lockstep answers, and every adopted set for the contract monitor
-        bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan",
-                      keep_every=backlog or 8)
+        # plans: lockstep answers, every adopted set for the contract monitor, and every
+        # plan's compute time for metrics.json
+        bus.subscribe(self.inbox, keys.robot_plan("*"), PlanInfo, "plan", keep_every=64)
         bus.subscribe(self.inbox, keys.estop(), EStop, "estop", latched=True)
         bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
@@ -114,6 +115,7 @@ class SimNode:
         self._outbox: list[Delivery] = []
         self.ledger = AnswerLedger()
         self._unadopted: list[tuple[str, PlanInfo]] = []
+        self._compute_ms = array("d")  # every plan's time; 8 bytes each, for long runs
         #: wall seconds per phase of a step (lockstep: where the time goes), logged at the end
         self.wall: Counter[str] = Counter()
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
@@ -219,6 +221,8 @@ class SimNode:
     def _on_plan(self, key: str, msg: PlanInfo) -> None:
         rid = self.keys.robot_id_of(key)
         if rid is not None and rid in self.out.scan_pubs:
+            if msg.status != "holding" or msg.compute_ms > 0:
+                self._compute_ms.append(msg.compute_ms)
             self.ledger.plan_answered(rid, msg.stamp)
             if self.lockstep:
                 self._unadopted.append((rid, msg))  # adopted with the next frame (below)
@@ -440,7 +444,14 @@ class SimNode:
         self._publish_state()
         self.out.event_pub.put(SimEvent(stamp=self.world.t, a="world", detail=reason,
                                         kind="finished" if reason == "finished" else "timeout"))
-        metrics = self.world.report(planner={}, messages={"rejected": self.rejected_commands})
+        values = np.asarray(self._compute_ms, dtype=float)
+        planner = {
+            "plans": int(values.size),
+            "compute_ms_median": float(np.median(values)) if values.size else 0.0,
+            "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
+        }
+        metrics = self.world.report(planner=planner,
+                                    messages={"rejected": self.rejected_commands})
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "world_metrics.json").write_text(json.dumps(metrics, indent=2))
