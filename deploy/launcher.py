@@ -232,8 +232,9 @@ def _monitor(plan: RunPlan, inbox: Inbox, group: ProcessGroup, view: RunView,
         live = Live(render(view), refresh_per_second=4, transient=False)
         live.start()
     try:
-        while not stop.is_set():
-            inbox.wait(0.1)
+        # Every 0.1 s, not on every sample: this process is the router, and the dashboard,
+        # the patrol and the end of the run need no more than that.
+        while not stop.wait(0.1):
             view.wall_elapsed_s = time.monotonic() - started
             ended = _absorb(inbox, view)
             if patrol is not None and view.world is not None:
