@@ -121,7 +121,8 @@ def run_session(plan: RunPlan, stop: threading.Event) -> int:
     with zenoh.open(router_config(endpoint)) as session:
         bus = Bus(session, keys)
         inbox = Inbox()
-        bus.subscribe(inbox, keys.sim_state(), WorldState, "state")
+        if not plan.headless or scenario.sim.patrol:  # the dashboard and the patrol read it
+            bus.subscribe(inbox, keys.sim_state(), WorldState, "state")
         bus.subscribe(inbox, keys.sim_events(), SimEvent, "event", keep_every=4096)
         bus.subscribe(inbox, keys.robot_status("*"), AgentStatus, "status")
         goal_pubs = {r.id: bus.latched_publisher(keys.robot_goal(r.id), Goal)
