@@ -15,19 +15,18 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
 
 import numpy as np
 import zenoh
 
-from schemas.bus import Bus, RateLimitedLog, Received, TypedPublisher, open_bus
+from schemas.bus import Bus, RateLimitedLog, TypedPublisher, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace
 from schemas.messages import MAX_BODIES, MocapFrame, Pose2D, ProcessStatus
 
 from .convert import FrameFilter, frame_to_poses, parse_mapping
 from .errors import MocapError
-from .sources import SOURCE_KINDS, FrameSource, SimSource, make_source, parse_source_spec
+from .sources import SOURCE_KINDS, FrameSource, make_source, parse_source_spec
 
 __all__ = ["StaleWatch", "main", "register", "run"]
 
@@ -155,44 +154,20 @@ def main(config: zenoh.Config, keys: KeySpace, source_spec: str, mapping: dict[s
         bus.liveliness_token(keys.alive("mocap", "bridge"))
         bridge = _Bridge(bus, source, mapping, noise_std, rate_hz, rng)
         stale = StaleWatch(STALE_AFTER_S, STALE_REPEAT_S, time.monotonic())
-        lock = threading.Lock()  # the bridge is driven by one thread at a time
-        stopping = threading.Event()
-
-        def push(take: Callable[[], Received]) -> bool:
-            """A frame handled on the receiving thread when the loop is idle: one thread
-            wake-up less on the way from sim_world to every agent."""
-            if not lock.acquire(blocking=False):
-                return False
-            try:
-                if stopping.is_set():
-                    return False
-                item = take()
-                if isinstance(item.msg, MocapFrame):
-                    stale.frame(time.monotonic())
-                    bridge.handle([item.msg])
-                return True
-            finally:
-                lock.release()
-
-        if isinstance(source, SimSource):
-            source.push_to(push)
         next_status = time.monotonic()
         try:
             while not stop.is_set() and not source.finished:
                 batch = source.poll(0.1)
-                with lock:
-                    now = time.monotonic()
-                    if batch:
-                        stale.frame(now)
-                    else:
-                        stale.check(now)
-                    bridge.handle(batch)
-                    if now >= next_status:
-                        bridge.status_pub.put(bridge.status())
-                        next_status = now + STATUS_PERIOD_S
+                now = time.monotonic()
+                if batch:
+                    stale.frame(now)
+                else:
+                    stale.check(now)
+                bridge.handle(batch)
+                if now >= next_status:
+                    bridge.status_pub.put(bridge.status())
+                    next_status = now + STATUS_PERIOD_S
         finally:
-            with lock:
-                stopping.set()
             source.close()
     _log.info("mocap bridge stopped; %d frames in, %d poses out; rejected: %s",
               bridge.received, bridge.poses, bridge.rejected() or "none")

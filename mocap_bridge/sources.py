@@ -9,12 +9,11 @@ plays recorded frames back (:mod:`mocap_bridge.replay`); all implement
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-from schemas.bus import Bus, Inbox, Received
+from schemas.bus import Bus, Inbox
 from schemas.messages import MocapFrame
 
 from .errors import MocapError
@@ -55,11 +54,6 @@ class SimSource:
     def poll(self, timeout_s: float) -> list[MocapFrame]:
         self._inbox.wait(timeout_s)
         return [item.msg for item in self._inbox.drain() if isinstance(item.msg, MocapFrame)]
-
-    def push_to(self, handler: Callable[[Callable[[], Received]], bool]) -> None:
-        """Offer each frame to ``handler`` on the receiving thread first
-        (:meth:`schemas.bus.Inbox.fast_path`); frames it refuses come through :meth:`poll`."""
-        self._inbox.fast_path("frame", handler)
 
     @property
     def rejected(self) -> dict[str, int]:
