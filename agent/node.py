@@ -13,11 +13,10 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
 
 import zenoh
 
-from schemas.bus import Inbox, RateLimitedLog, Received, TypedPublisher, open_bus
+from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace, validate_id
 from schemas.messages import (
@@ -49,11 +48,10 @@ def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorP
     stop = stop or threading.Event()
     runtime = AgentRuntime(robot_id, params, time.monotonic, goal=goal)
     _log.info("agent %s connecting (waits for the router)", robot_id)
-    with open_bus(config, keys) as bus:
+    # inline: the scan sim_world sent before a frame is taken before the pose made from
+    # that frame (lockstep relies on it; schemas.bus.Bus.subscribe)
+    with open_bus(config, keys, inline_callbacks=True) as bus:
         inbox = Inbox()
-        lock = threading.Lock()  # the runtime is driven by one thread at a time
-        handler = _Handler(runtime, ClockSkewWatch(max_clock_skew_s))
-        inbox.fast_path("pose", lambda take: handler.now(lock, take))
         bus.subscribe(inbox, keys.robot_scan(robot_id), LaserScan, "scan")
         bus.subscribe(inbox, keys.robot_pose(robot_id), Pose2D, "pose")
         bus.subscribe(inbox, keys.robot_goal(robot_id), Goal, "goal", latched=True)
@@ -65,10 +63,8 @@ def main(config: zenoh.Config, keys: KeySpace, robot_id: str, params: NavigatorP
                                    drop_when_congested=True)
         bus.liveliness_token(keys.alive("agent", robot_id))
         _log.info("agent %s up (zid %s)", robot_id, bus.session.zid())
-        handler.cmd_pub, handler.plan_pub = cmd_pub, plan_pub
-        _loop(inbox, lock, handler, stop, status_pub)
-        with lock:
-            handler.cmd_pub = None  # no pose is handled from here on
+        _loop(bus, inbox, runtime, stop, cmd_pub, plan_pub, status_pub,
+              ClockSkewWatch(max_clock_skew_s))
         # Leave the robot stopped, not coasting on the last command.
         cmd_pub.put(Twist2D(stamp=runtime.poses.newest_stamp or 0.0, v=0.0, omega=0.0))
     return 0
@@ -135,68 +131,35 @@ class RejectionLog:
                 self._log.warning(reason, f"rejected {reason} ({n} so far)")
 
 
-class _Handler:
-    """Feeds received inputs to the runtime and publishes what it answers.
-
-    Poses are handled on zenoh's receiving thread when the runtime is idle and nothing
-    older waits in the inbox (:meth:`Inbox.fast_path`): a pose costs one thread wake-up
-    less, and inputs are still taken in arrival order. Everything else, and every pose that
-    comes while the main loop plans, goes through the inbox to the main loop."""
-
-    def __init__(self, runtime: AgentRuntime, skew: ClockSkewWatch) -> None:
-        self.runtime = runtime
-        self.skew = skew
-        self.lost = LostInput(time.monotonic())
-        self.rejections = RejectionLog()
-        self.cmd_pub: TypedPublisher[Twist2D] | None = None
-        self.plan_pub: TypedPublisher[PlanInfo] | None = None
-
-    def now(self, lock: threading.Lock, take: Callable[[], Received]) -> bool:
-        """The fast path: handle one pose at once if the runtime is free (else refuse)."""
-        if not lock.acquire(blocking=False):
-            return False
-        try:
-            if self.cmd_pub is None:  # not started, or stopping
-                return False
-            self.handle([take()])
-        finally:
-            lock.release()
-        return True
-
-    def handle(self, items: list[Received]) -> None:
-        """Dispatch ``items`` in order (the caller holds the runtime's lock)."""
-        started = time.monotonic()
-        for item in items:
-            if item.msg is None:
-                continue
-            self.lost.seen(item.name, started)
-            if item.name == "pose":
-                self.skew.check(item.msg.stamp, time.time())
-            _dispatch(self.runtime, item.name, item.msg, self.cmd_pub, self.plan_pub)
-        self.rejections.update(self.runtime.rejected)
-        busy = time.monotonic() - started
-        if busy > 1.0 / self.runtime.params.scan_rate_hz:
-            _log.warning("handling one batch of input took %.0f ms", busy * 1e3)
-
-
-def _loop(inbox: Inbox, lock: threading.Lock, handler: _Handler, stop: threading.Event,
-          status_pub: TypedPublisher[AgentStatus]) -> None:
-    runtime = handler.runtime
+def _loop(bus: Bus, inbox: Inbox, runtime: AgentRuntime, stop: threading.Event,
+          cmd_pub, plan_pub, status_pub, skew: ClockSkewWatch) -> None:
     next_status = time.monotonic()
+    rejections = RejectionLog()
     tick = min(0.05, runtime.params.pose_timeout_s / 2)
+    lost = LostInput(next_status)
     while not stop.is_set():
         inbox.wait(tick)
-        with lock:
-            handler.handle(inbox.drain())
-            stale_cmd = runtime.watchdog()
-            if stale_cmd is not None:
-                handler.cmd_pub.put(stale_cmd)
-            now = time.monotonic()
-            if now >= next_status:
-                status = runtime.status(inbox.rejected)
-                handler.lost.report(status.state, now)
-                status_pub.put(status)
-                next_status = now + STATUS_PERIOD_S
+        started = time.monotonic()
+        for item in inbox.drain():
+            if item.msg is None:
+                continue
+            lost.seen(item.name, started)
+            if item.name == "pose":
+                skew.check(item.msg.stamp, time.time())
+            _dispatch(runtime, item.name, item.msg, cmd_pub, plan_pub)
+        rejections.update(runtime.rejected)
+        busy = time.monotonic() - started
+        if busy > 1.0 / runtime.params.scan_rate_hz:
+            _log.warning("handling one batch of input took %.0f ms", busy * 1e3)
+        stale_cmd = runtime.watchdog()
+        if stale_cmd is not None:
+            cmd_pub.put(stale_cmd)
+        now = time.monotonic()
+        if now >= next_status:
+            status = runtime.status(inbox.rejected)
+            lost.report(status.state, now)
+            status_pub.put(status)
+            next_status = now + STATUS_PERIOD_S
 
 
 def _dispatch(runtime: AgentRuntime, name: str, msg: Message, cmd_pub, plan_pub) -> None:

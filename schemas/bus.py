@@ -118,23 +118,9 @@ class Inbox:
         self._seq = 0
         self._unread = 0  # samples filed since the last drain
         self._want = 1  # wake the consumer once this many are unread
-        self._fast: dict[str, Callable[[Callable[[], Received]], bool]] = {}
         self.rejected: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self._log = RateLimitedLog(_log, log_interval_s)
-
-    def fast_path(self, name: str,
-                  handler: Callable[[Callable[[], Received]], bool]) -> None:
-        """Offer samples of ``name`` to ``handler`` on the receiving thread when nothing that
-        came before them waits to be drained. ``handler(take)`` returns True if it took the
-        sample (``take()`` decodes and counts it like :meth:`drain`), False to have it
-        filed as usual. Set it before subscribing.
-
-        A consumer that takes its inputs in order (the agent: no pose ahead of an earlier
-        scan) and is idle most of the time so saves a thread wake-up per sample. It must
-        hold, around ``take()`` and what it does with the sample, the lock its
-        drain-and-dispatch holds, and refuse (False) when it cannot get that lock at once."""
-        self._fast[name] = handler
 
     def _callback(self, name: str, model: type[Message],
                   keep_every: int = 0) -> Callable[[zenoh.Sample], None]:
@@ -143,10 +129,6 @@ class Inbox:
                 return
             key = str(sample.key_expr)
             payload = sample.payload.to_bytes()
-            fast = self._fast.get(name)
-            if fast is not None and not self._waiting() and fast(
-                    lambda: self._decode(name, key, model, payload)):
-                return
             with self._lock:
                 slot = self._slots.get(key)
                 if slot is None:
@@ -164,11 +146,6 @@ class Inbox:
                 self._wake.set()
 
         return on_sample
-
-    def _waiting(self) -> bool:
-        with self._lock:
-            return any(slot.payload is not None or slot.backlog
-                       for slot in self._slots.values())
 
     def _decode(self, name: str, key: str, model: type[Message], payload: bytes) -> Received:
         try:
@@ -234,9 +211,12 @@ class Bus:
     def __init__(self, session: zenoh.Session, keys: KeySpace, *,
                  inline_callbacks: bool = False) -> None:
         """``inline_callbacks``: file samples from zenoh's network thread instead of a Python
-        thread per subscriber (see :meth:`subscribe`); never on a router's session, whose
-        network threads forward everyone's traffic and must not wait for this process's
-        GIL."""
+        thread per subscriber (see :meth:`subscribe`). That network thread then waits for
+        this process's GIL for every sample, and while it waits it reads nothing, so a busy
+        process that takes many samples (sim_world: every robot's commands) would hold up
+        the router's queue to it and, since control traffic blocks rather than drops, the
+        senders behind it: only an agent (~105 samples/s, ordered inputs) uses it, and never
+        a router's session, whose network threads forward everyone's traffic."""
         self.session = session
         self.keys = keys
         self.inline_callbacks = inline_callbacks
@@ -320,10 +300,12 @@ class Bus:
 
 
 @contextmanager
-def open_bus(config: zenoh.Config, keys: KeySpace) -> Iterator[Bus]:
-    """Open a session and a bus on it; both are closed on exit. Callbacks run inline
-    (:class:`Bus`) unless the session is a router."""
-    inline = json.loads(config.get_json("mode") or "null") != "router"
+def open_bus(config: zenoh.Config, keys: KeySpace, *,
+             inline_callbacks: bool = False) -> Iterator[Bus]:
+    """Open a session and a bus on it; both are closed on exit. ``inline_callbacks``
+    (:class:`Bus`; never on a router's session) is for a process that needs its inputs in
+    link order and takes few of them: an agent."""
+    inline = inline_callbacks and json.loads(config.get_json("mode") or "null") != "router"
     with zenoh.open(config) as session:
         bus = Bus(session, keys, inline_callbacks=inline)
         try:

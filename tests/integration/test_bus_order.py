@@ -4,7 +4,7 @@ sim_world's lockstep relies on it: an agent must see the scan sim_world sent bef
 ahead of the pose the mocap bridge made from that frame (``SimNode._deliver_lockstep``).
 zenoh-python's default runs each subscriber's callbacks on a Python thread of its own, which
 reorders samples across keys; :func:`schemas.bus.open_bus` files them from zenoh's network
-thread instead (``Bus(inline_callbacks=True)``).
+thread instead when asked (``open_bus(..., inline_callbacks=True)``, as the agent does).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def _drain_until(inbox: Inbox, want: int, timeout_s: float) -> list[tuple[str, f
 def test_samples_on_two_keys_are_drained_in_link_order(router):
     endpoint, _ = router
     keys = KeySpace("order")
-    with open_bus(client_config(endpoint), keys) as rx, \
+    with open_bus(client_config(endpoint), keys, inline_callbacks=True) as rx, \
             open_bus(client_config(endpoint), keys) as tx:
         assert rx.inline_callbacks
         inbox = Inbox()
