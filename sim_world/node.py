@@ -463,7 +463,10 @@ def main(config: zenoh.Config, keys: KeySpace, scenario: Scenario, *, lockstep: 
          out_dir: Path | None, stop: threading.Event, start_timeout_s: float = 30.0) -> int:
     rng = np.random.default_rng(scenario.seed)
     world = world_from_scenario(scenario, rng)
-    with open_bus(config, keys) as bus:
+    # Lockstep paces every sender (agents answer only what this process sent), so here the
+    # receiving thread may file samples itself (one thread wake-up less per answer); in real
+    # time it must never wait for this busy process's GIL (schemas.bus.Bus).
+    with open_bus(config, keys, inline_callbacks=lockstep) as bus:
         node = SimNode(bus, scenario, world, lockstep, out_dir)
         if lockstep:
             node.wait_for_agents(start_timeout_s, stop)
