@@ -92,7 +92,10 @@ def test_bench_faults_table_and_bad_input_on_a_real_session(tmp_path: Path):
                              ("agent", "estop"), ("sim", "cmd_vel"), ("mocap", "frame")}
     for row in bad["rows"]:
         assert 0 < row["counted"] <= row["sent"], row
-    # keys nobody else writes in this session: every bad message is read and counted
-    for name in (("agent", "goal"), ("agent", "estop"), ("mocap", "frame")):
-        assert by_input[name]["counted"] == by_input[name]["sent"], by_input[name]
+    # the bridge keeps a backlog of frames: every bad one is read and counted
+    assert by_input[("mocap", "frame")]["counted"] == by_input[("mocap", "frame")]["sent"]
+    # keys nobody else writes in this session, but the agent's inbox is newest-only: a bad
+    # message overwritten by the next one (4 ms later) while the agent plans is never read
+    for name in (("agent", "goal"), ("agent", "estop")):
+        assert by_input[name]["counted"] >= 0.8 * by_input[name]["sent"], by_input[name]
     assert (out / "faults.md").read_text().count("| agent |") == 4
