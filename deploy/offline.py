@@ -23,6 +23,7 @@ from schemas.scenario import Scenario
 from sim_world.build import lidar_spec, world_from_scenario
 from sim_world.inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
 from sim_world.ledger import AnswerLedger
+from sim_world.metrics import planner_compute
 from sim_world.world import World
 
 from .launcher import agent_params
@@ -142,13 +143,8 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
                 (f"{t:.4f}", body_id, f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}")
                 for body_id, p in zip(snap.ids, snap.poses, strict=True))
         world.step()
-    values = np.asarray(result.compute_ms)
-    planner = {
-        "plans": int(values.size),
-        "compute_ms_median": float(np.median(values)) if values.size else 0.0,
-        "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
-        "deadline_misses": sum(r.stats.deadline_misses for r in runtimes.values()),
-    }
+    planner = {**planner_compute(result.compute_ms),
+               "deadline_misses": sum(r.stats.deadline_misses for r in runtimes.values())}
     for runtime in runtimes.values():
         for reason, n in runtime.rejected.items():
             result.rejected[reason] = result.rejected.get(reason, 0) + n

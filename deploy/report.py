@@ -34,7 +34,7 @@ except ModuleNotFoundError:  # Python 3.10
 from schemas.messages import AgentStatus, Goal, Message, PlanInfo, SimEvent, WorldState
 from schemas.scenario import Scenario, ScenarioError, scenario_from_mapping
 from sim_world.geometry import StaticMap, make_static_map
-from sim_world.metrics import MetricsAccumulator
+from sim_world.metrics import MetricsAccumulator, is_planner_call, planner_compute
 
 from .errors import DeployError
 
@@ -137,15 +137,10 @@ def static_map_of(rec: Recording) -> StaticMap:
 
 
 def _planner_summary(rec: Recording) -> dict:
-    # as the launcher counts: holding plans that did no work are not planner calls
-    values = np.array([p.compute_ms for plans in rec.plans.values() for p in plans
-                       if p.status != "holding" or p.compute_ms > 0], dtype=np.float64)
-    return {
-        "plans": int(values.size),
-        "compute_ms_median": float(np.median(values)) if values.size else 0.0,
-        "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
-        "deadline_misses": int(sum(s.deadline_misses for s in rec.statuses.values())),
-    }
+    # as sim_world counts in a live run
+    return {**planner_compute([p.compute_ms for plans in rec.plans.values() for p in plans
+                               if is_planner_call(p.status, p.compute_ms)]),
+            "deadline_misses": int(sum(s.deadline_misses for s in rec.statuses.values()))}
 
 
 def recompute_metrics(rec: Recording) -> dict:

@@ -152,12 +152,10 @@ class Inbox:
             msg = decode(payload, model)
         except DecodeError as err:
             reason = f"{name}/{err.reason}"
-            with self._lock:
-                self.rejected[reason] += 1
+            self.rejected[reason] += 1
             self._log.warning(reason, f"rejected {key}: {err}")
             return Received(name, key, None, err)
-        with self._lock:
-            self.received[name] += 1
+        self.received[name] += 1
         return Received(name, key, msg, None)
 
     def wait(self, timeout_s: float | None, at_least: int = 1) -> bool:

@@ -18,10 +18,27 @@ from sim_world.geometry import (
     pairwise_clearance,
 )
 
-__all__ = ["STATIC", "CollisionEvent", "MetricsAccumulator", "pairwise_clearance"]
+__all__ = ["STATIC", "CollisionEvent", "MetricsAccumulator", "is_planner_call",
+           "pairwise_clearance", "planner_compute"]
 
 #: path is sampled for curvature every this much travel (m), so jitter is not curvature
 CURVATURE_SAMPLE_M = 0.01
+
+
+def is_planner_call(status: str, compute_ms: float) -> bool:
+    """A PlanInfo the planner computed (a holding answer that did no work is not one)."""
+    return status != "holding" or compute_ms > 0
+
+
+def planner_compute(compute_ms: Sequence[float]) -> dict:
+    """metrics.json's ``planner`` counts and compute times (ms) over every planner call;
+    ``deadline_misses`` come from the agents and are added by the caller."""
+    values = np.asarray(compute_ms, dtype=np.float64)
+    return {
+        "plans": int(values.size),
+        "compute_ms_median": float(np.median(values)) if values.size else 0.0,
+        "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
+    }
 
 
 _Index = np.ndarray | slice  # track rows or body indices; a slice when contiguous

@@ -52,6 +52,7 @@ from .build import lidar_spec, world_from_scenario
 from .errors import SimError, UnknownBodyError
 from .inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
 from .ledger import AnswerLedger
+from .metrics import is_planner_call, planner_compute
 from .outputs import SimOutputs
 from .people import Liveness, People
 from .world import World
@@ -221,7 +222,7 @@ class SimNode:
     def _on_plan(self, key: str, msg: PlanInfo) -> None:
         rid = self.keys.robot_id_of(key)
         if rid is not None and rid in self.out.scan_pubs:
-            if msg.status != "holding" or msg.compute_ms > 0:
+            if is_planner_call(msg.status, msg.compute_ms):
                 self._compute_ms.append(msg.compute_ms)
             self.ledger.plan_answered(rid, msg.stamp)
             if self.lockstep:
@@ -444,13 +445,7 @@ class SimNode:
         self._publish_state()
         self.out.event_pub.put(SimEvent(stamp=self.world.t, a="world", detail=reason,
                                         kind="finished" if reason == "finished" else "timeout"))
-        values = np.asarray(self._compute_ms, dtype=float)
-        planner = {
-            "plans": int(values.size),
-            "compute_ms_median": float(np.median(values)) if values.size else 0.0,
-            "compute_ms_p99": float(np.percentile(values, 99)) if values.size else 0.0,
-        }
-        metrics = self.world.report(planner=planner,
+        metrics = self.world.report(planner=planner_compute(self._compute_ms),
                                     messages={"rejected": self.rejected_commands})
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
