@@ -93,30 +93,36 @@ def new_contacts(
     """
     hit_static = static < 0.0 if static is not None else None
     touching = pair < 0.0 if pair is not None else None
-    if not ((hit_static is not None and hit_static.any())
-            or (touching is not None and touching.any())):
+    if not ((hit_static is not None and np.count_nonzero(hit_static))
+            or (touching is not None and np.count_nonzero(touching))):
         return set(), []
     if hit_static is None:
         hit_static = np.zeros(rows.size, dtype=bool)
     if touching is None:
         touching = np.zeros(keep.shape, dtype=bool)
     touching &= keep
+    # (row, -1) is a row's contact with the map, (row, j) with body j: sorted, the events
+    # come per robot, the map first, then the bodies in index order
+    found = [(row, -1) for row in np.flatnonzero(hit_static).tolist()]
+    pair_rows, pair_cols = np.nonzero(touching)
+    found.extend(zip(pair_rows.tolist(), pair_cols.tolist()))
+    found.sort()
     now: set[tuple[str, str]] = set()
     new: list[CollisionEvent] = []
-    for row in np.flatnonzero(hit_static | touching.any(axis=1)):
-        i = rows[row]
+    for row, j in found:
+        i = int(rows[row])
         a = ids[i]
-        if hit_static[row]:
+        if j < 0:
             key = (a, STATIC)
             now.add(key)
             if key not in active:
                 new.append(CollisionEvent(t, a, STATIC, float(np.hypot(*v[i]))))
-        for j in np.flatnonzero(touching[row]):
-            key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
-            now.add(key)
-            if key not in active:
-                rel = float(np.hypot(*(v[i] - v[j])))
-                new.append(CollisionEvent(t, key[0], key[1], rel))
+            continue
+        key = (a, ids[j]) if not tracked[j] else tuple(sorted((a, ids[j])))
+        now.add(key)
+        if key not in active:
+            rel = float(np.hypot(*(v[i] - v[j])))
+            new.append(CollisionEvent(t, key[0], key[1], rel))
     return now, new
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,10 +63,10 @@ class _Layout:
     r_body: np.ndarray  # (J,) m
     sums: np.ndarray  # (J, K) r_i + r_j, -inf where j is i itself (clearance +inf there)
     keep: np.ndarray  # (J, K) bool: pairs a contact is looked for in (robot pairs once)
+    radius_span: float  # m, twice the largest radius (in the bounds' slack)
 
 
-@dataclass(frozen=True)
-class _Bound:
+class _Bound(NamedTuple):
     """Positions at the last exact computation of one clearance kind, and per tracked robot
     how far the bodies may move from them before that clearance could reach the robot's
     running minimum (or 0: a contact). See :meth:`MetricsAccumulator._clearances`."""
@@ -74,6 +75,7 @@ class _Bound:
     smap: StaticMap
     z0: np.ndarray  # (K,) complex x + iy (m)
     lim: np.ndarray  # (J,) m, slack already subtracted
+    usable: bool  # every lim > 0: otherwise no motion at all is provably harmless
 
 
 def _as_slice(index: np.ndarray) -> _Index:
@@ -240,17 +242,20 @@ class MetricsAccumulator:
         """
         z = as_complex(p)
         pb = p[lay.body]
-        pair = static = None
+        pair = static = pmin = None
         d_p = None
         pbound, sbound = self._pair_bound, self._static_bound
         pair_known = static_known = False  # True: provably above the minima and above 0
-        if pbound is not None and pbound.layout is lay and pbound.smap is smap:
+        if (pbound is not None and pbound.usable and pbound.layout is lay
+                and pbound.smap is smap):
             d_p = np.abs(z - pbound.z0)
-            pair_known = bool((d_p[lay.body] + d_p.max() < pbound.lim).all())
-        if sbound is not None and sbound.layout is lay and sbound.smap is smap:
+            # count_nonzero, not .all(): a third of the cost on the step's few-body arrays
+            pair_known = np.count_nonzero(d_p[lay.body] + d_p.max() < pbound.lim) == lay.count
+        if (sbound is not None and sbound.usable and sbound.layout is lay
+                and sbound.smap is smap):
             d_s = d_p if d_p is not None and pbound is not None and sbound.z0 is pbound.z0 \
                 else np.abs(z - sbound.z0)
-            static_known = bool((d_s[lay.body] < sbound.lim).all())
+            static_known = np.count_nonzero(d_s[lay.body] < sbound.lim) == lay.count
         mc = self._min_clearance
         rows = lay.rows
         if not pair_known:
@@ -267,17 +272,29 @@ class MetricsAccumulator:
         if pair is not None or static is not None:
             floor = np.maximum(mc[rows], 0.0)
             z0 = z.copy()
-            slack = _BOUND_SLACK * (1.0 + float(np.abs(z0).max()) + 2.0 * float(lay.radii.max()))
-            with np.errstate(invalid="ignore"):  # inf - inf: NaN, never skipped
-                if pair is not None:
-                    self._pair_bound = _Bound(lay, smap, z0, pmin - floor - slack)
-                if static is not None:
-                    self._static_bound = _Bound(lay, smap, z0, static - floor - slack)
+            slack = _BOUND_SLACK * (1.0 + float(np.abs(z0).max()) + lay.radius_span)
+            if np.count_nonzero(np.isinf(floor)):
+                # a robot with nothing to measure yet: inf - inf, NaN, never skipped
+                with np.errstate(invalid="ignore"):
+                    self._set_bounds(lay, smap, z0, pair, pmin, static, floor, slack)
+            else:
+                self._set_bounds(lay, smap, z0, pair, pmin, static, floor, slack)
         # a pair that is not in contact now (separated or gone) may collide anew later
         self._active, new = new_contacts(t, ids, lay.body_idx, lay.tracked, lay.keep, pair,
                                          static, v, self._active)
         self._events.extend(new)
         return new
+
+    def _set_bounds(self, lay: _Layout, smap: StaticMap, z0: np.ndarray,
+                    pair: np.ndarray | None, pmin: np.ndarray | None,
+                    static: np.ndarray | None, floor: np.ndarray, slack: float) -> None:
+        if pair is not None:
+            lim = pmin - floor - slack
+            self._pair_bound = _Bound(lay, smap, z0, lim, np.count_nonzero(lim > 0.0) == lim.size)
+        if static is not None:
+            lim = static - floor - slack
+            self._static_bound = _Bound(lay, smap, z0, lim,
+                                        np.count_nonzero(lim > 0.0) == lim.size)
 
     def _advance_paths(self, t: float, rows: _Index, pos: np.ndarray) -> None:
         """Path length, curvature samples and arrival of the robots in ``rows`` (J,) at pos."""
@@ -294,7 +311,7 @@ class MetricsAccumulator:
         self._sample_curvature(rows, pos_g)
         d = pos_g - self._goal[rows]
         there = np.hypot(d[:, 0], d[:, 1]) <= self._tol[rows]
-        if there.any():
+        if np.count_nonzero(there):
             self._reached_at[np.arange(self._path.size)[rows][there]] = t
             self._n_reached = int(np.count_nonzero(~np.isnan(self._reached_at)))
         self._last[rows] = pos_g
@@ -305,9 +322,10 @@ class MetricsAccumulator:
         cb = pos - self._s1[rows]
         bc = np.hypot(cb[:, 0], cb[:, 1])  # how far from the newest sample
         take = ~(bc < CURVATURE_SAMPLE_M)  # NaN: no sample yet, take this one
-        if not take.any():
+        n_take = np.count_nonzero(take)
+        if not n_take:
             return
-        if not take.all():
+        if n_take != take.size:
             rows = np.arange(self._path.size)[rows][take]
             pos, cb, bc = pos[take], cb[take], bc[take]
         # NaN rows: fewer than two earlier samples
@@ -374,7 +392,8 @@ def _new_layout(key: tuple[tuple[str, ...], tuple[str, ...]], track_rows: dict[s
     lower = np.arange(r.size)[None, :] < body[:, None]  # j < i
     keep = ~(tracked[None, :] & lower)
     return _Layout(key, _as_slice(body), _as_slice(rows[body]), tracked, body.size, body,
-                   radii, radii[body], sums, keep)
+                   radii, radii[body], sums, keep,
+                   2.0 * float(radii.max()) if radii.size else 0.0)
 
 
 def _checked_goal(goal: tuple[float, float] | None, tolerance: float) -> np.ndarray:

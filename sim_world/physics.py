@@ -42,10 +42,10 @@ def unicycle_kernel(state: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float) 
     state: (K, 3) float64; v, w: (K,) float64; dt >= 0. The world calls this every physics
     step on its own state, where the checks cost as much as the arithmetic.
     """
-    half = 0.5 * w * dt
+    half = w * (0.5 * dt)  # the same bits as 0.5 * w * dt: halving is exact
     # sin(h)/h with h -> eps at 0 (where it is 1 to the last bit), as numpy's sinc does
     # internally but without its pi scaling round trip and wrapper overhead
-    y = np.where(half == 0.0, _EPS, half)
+    y = np.where(half, half, _EPS)  # half is falsy exactly where half == 0.0 (and -0.0)
     chord = v * dt * (np.sin(y) / y)
     yaw = state[:, 2]
     heading = yaw + half
