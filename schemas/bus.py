@@ -79,6 +79,12 @@ class TypedPublisher(Generic[M]):
             raise TypeError(f"{self.key} carries {self.model.__name__}, got {type(msg).__name__}")
         self._handle.put(encode(msg))
 
+    @property
+    def matching(self) -> bool:
+        """Whether any subscriber matches this key now (zenoh's matching status, which a
+        client learns from its router): a message nobody reads need not be built."""
+        return bool(self._handle.matching_status.matching)
+
     def undeclare(self) -> None:
         self._handle.undeclare()
 

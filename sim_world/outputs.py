@@ -75,18 +75,24 @@ class SimOutputs:
                                                         **self._scan_template))
 
     def state(self, world: World) -> None:
-        """Ground truth and the clock now; a trajectory row per body; ``arrived`` events."""
+        """Ground truth and the clock now; a trajectory row per body; ``arrived`` events.
+
+        State and clock are built only while someone subscribes (a headless run without
+        recorder or viewer has nobody: building them was 7% of a lockstep sim_world)."""
         snap = world.snapshot()
-        bodies = [
-            BodyState(id=body_id, kind=kind, x=float(p[0]), y=float(p[1]), yaw=float(p[2]),
-                      v=float(v), omega=float(w), vx=float(vel[0]), vy=float(vel[1]),
-                      radius=float(r))
-            for body_id, kind, p, v, w, vel, r in zip(
-                snap.ids, snap.kinds, snap.poses, snap.speeds, snap.omegas,
-                snap.velocities, snap.radii, strict=True)
-        ]
-        self.state_pub.put(WorldState(stamp=world.t, step=world.step_index, bodies=bodies))
-        self.clock_pub.put(Clock(stamp=world.t, step=world.step_index, lockstep=self.lockstep))
+        if self.state_pub.matching:
+            bodies = [
+                BodyState(id=body_id, kind=kind, x=float(p[0]), y=float(p[1]), yaw=float(p[2]),
+                          v=float(v), omega=float(w), vx=float(vel[0]), vy=float(vel[1]),
+                          radius=float(r))
+                for body_id, kind, p, v, w, vel, r in zip(
+                    snap.ids, snap.kinds, snap.poses, snap.speeds, snap.omegas,
+                    snap.velocities, snap.radii, strict=True)
+            ]
+            self.state_pub.put(WorldState(stamp=world.t, step=world.step_index, bodies=bodies))
+        if self.clock_pub.matching:
+            self.clock_pub.put(Clock(stamp=world.t, step=world.step_index,
+                                     lockstep=self.lockstep))
         for body_id, kind, p in zip(snap.ids, snap.kinds, snap.poses, strict=True):
             if self._trajectory is not None:
                 self._trajectory.write(f"{world.t:.4f},{body_id},{p[0]:.6f},{p[1]:.6f},"

@@ -102,3 +102,29 @@ def test_liveliness_sees_join_and_kill(router):
         assert [(e.key, e.alive) for e in events] == [
             ("t4/alive/agent/r9", True), ("t4/alive/agent/r9", False)]
         watcher.close()
+
+
+def _until(predicate, timeout_s: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_a_publisher_knows_whether_anyone_reads_its_key(router):
+    """sim_world skips building the world state nobody subscribes to; through a router the
+    publisher learns of a subscriber joining and leaving (wildcards included)."""
+    endpoint, _ = router
+    keys = KeySpace("t9")
+    with zenoh.open(client_config(endpoint)) as a, zenoh.open(client_config(endpoint)) as b:
+        pub = Bus(a, keys).publisher(keys.robot_pose("r1"), Pose2D)
+        time.sleep(0.3)
+        assert not pub.matching
+        other = b.declare_subscriber(keys.robot_pose("r2"), lambda s: None)
+        time.sleep(0.3)
+        assert not pub.matching  # another robot's key does not count
+        sub = b.declare_subscriber("t9/**", lambda s: None)
+        assert _until(lambda: pub.matching)
+        sub.undeclare()
+        assert _until(lambda: not pub.matching)
+        other.undeclare()
