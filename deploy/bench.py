@@ -22,6 +22,7 @@ BENCHES: dict[str, str] = {
     "swap": "deploy.bench_swap",
     "soak": "deploy.bench_soak",
     "faults": "deploy.bench_faults",
+    "pi": "deploy.bench_pi",
 }
 
 
