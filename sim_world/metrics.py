@@ -321,11 +321,12 @@ class MetricsAccumulator:
     def _sample_curvature(self, rows: _Index, pos: np.ndarray) -> None:
         cb = pos - self._s1[rows]
         bc = np.hypot(cb[:, 0], cb[:, 1])  # how far from the newest sample
-        take = ~(bc < CURVATURE_SAMPLE_M)  # NaN: no sample yet, take this one
-        n_take = np.count_nonzero(take)
-        if not n_take:
+        near = bc < CURVATURE_SAMPLE_M  # NaN: no sample yet, not near: take this one
+        n_near = np.count_nonzero(near)
+        if n_near == near.size:
             return
-        if n_take != take.size:
+        if n_near:
+            take = ~near
             rows = np.arange(self._path.size)[rows][take]
             pos, cb, bc = pos[take], cb[take], bc[take]
         # NaN rows: fewer than two earlier samples

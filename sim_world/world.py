@@ -257,8 +257,11 @@ class World:
     def step(self) -> list[CollisionEvent]:
         """Advance one physics step of dt; returns the collisions that started."""
         dt = self.dt
-        fresh = (self.t - self._stamps) <= self.command_timeout_s
-        speeds, omegas = np.where(fresh, self._commands.T, 0.0)  # stale commands are zero
+        stale = (self.t - self._stamps) > self.command_timeout_s  # never set: -inf, stale
+        if np.count_nonzero(stale):
+            speeds, omegas = np.where(stale, 0.0, self._commands.T)  # stale commands are zero
+        else:
+            speeds, omegas = self._commands.T.copy()
         old = self._poses
         new = unicycle_kernel(old, speeds, omegas, dt)
         vel = np.empty((len(speeds), 2))  # speed along the new heading, filled in place
