@@ -18,12 +18,28 @@ pairs whose provable upper bound could beat the current max.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from agent.params import VelocityMode
 from agent.scan import MeasurementSet
 
-__all__ = ["compute_D", "direction_basis", "lift_static", "swept_h"]
+__all__ = ["c_einsum", "compute_D", "direction_basis", "lift_static", "swept_h"]
+
+
+def _load_c_einsum() -> Callable[..., np.ndarray]:
+    """The C kernel of ``np.einsum`` (what np.einsum itself calls when not optimizing: the
+    same bits), without the wrapper's argument handling, a few us of every small call."""
+    try:
+        from numpy._core.multiarray import c_einsum as kernel
+    except ImportError:
+        return np.einsum
+    return kernel
+
+
+#: np.einsum without its Python wrapper (agent.perception.tracker has its own copy)
+c_einsum = _load_c_einsum()
 
 
 def direction_basis(directions: np.ndarray) -> np.ndarray:
@@ -113,7 +129,7 @@ def _swept_pairs(
 def _h_matrix(basis: np.ndarray, lifted: np.ndarray) -> np.ndarray:
     """(N, K) h for every pair; einsum, because BLAS dgemm with an inner size of 3 is
     several times slower on the machines we measured."""
-    return np.einsum("nk,km->nm", basis, lifted)
+    return c_einsum("nk,km->nm", basis, lifted)
 
 
 def _split(
@@ -145,7 +161,7 @@ def _split(
     else:  # worst_case
         radii[moving] = worst_r
         sweep_v = vel
-    if not swept.any():
+    if not np.count_nonzero(swept):
         return pts, radii, pts[:0], sweep_v[:0]
     keep = ~swept
     return pts[keep], radii[keep], pts[swept], sweep_v[swept]
@@ -175,14 +191,14 @@ def compute_D(
     zeros = np.zeros(n)
     sp, sr, mp, mv = _split(points, r, horizon, mode, v_max_obstacle)
 
-    if (sp[:, 0] * sp[:, 0] + sp[:, 1] * sp[:, 1] <= sr * sr).any():
+    if np.count_nonzero(sp[:, 0] * sp[:, 0] + sp[:, 1] * sp[:, 1] <= sr * sr):
         return zeros
     if mp.shape[0]:
         mx, my, vx, vy = mp[:, 0], mp[:, 1], mv[:, 0], mv[:, 1]
         w = vx * vx + vy * vy
         t_close = np.minimum(np.maximum(-(mx * vx + my * vy) / w, 0.0), horizon)
         cx, cy = mx + t_close * vx, my + t_close * vy
-        if (cx * cx + cy * cy <= r * r).any():
+        if np.count_nonzero(cx * cx + cy * cy <= r * r):
             return zeros
         sp = np.concatenate([sp, mp, mp + horizon * mv])
         sr = np.concatenate([sr, np.full(2 * mp.shape[0], r)])
@@ -190,7 +206,8 @@ def compute_D(
     floor = 1.0 / range_max  # h at or below this cannot bring D under range_max
     h_max = np.full(n, floor)
     if sp.shape[0]:
-        np.maximum(h_max, _h_matrix(basis, lift_static(sp, sr)).max(axis=1), out=h_max)
+        np.maximum(h_max, np.maximum.reduce(_h_matrix(basis, lift_static(sp, sr)), axis=1),
+                   out=h_max)
 
     if mp.shape[0]:
         # every point of the segment lies within |v|T/2 of its midpoint, so the static
@@ -198,7 +215,7 @@ def compute_D(
         mid = mp + 0.5 * horizon * mv
         rb = r + 0.5 * horizon * np.sqrt(w)
         ok = mid[:, 0] * mid[:, 0] + mid[:, 1] * mid[:, 1] > rb * rb
-        if ok.all():
+        if np.count_nonzero(ok) == ok.shape[0]:
             bound = _h_matrix(basis, lift_static(mid, rb))
         else:
             bound = np.full((n, mp.shape[0]), np.inf)

@@ -110,7 +110,8 @@ class Navigator:
         w = np.array([pose[0] + c * wx - s * wy, pose[1] + s * wx + c * wy])
         self._adopt(w, result.radius, holding=False)
         # the planner returns the goal itself when it latches
-        self._latched_goal = bool(np.array_equal(result.waypoint, goal_scan))
+        w_scan = result.waypoint
+        self._latched_goal = bool(w_scan[0] == goal_scan[0] and w_scan[1] == goal_scan[1])
         if self._latched_goal:
             self._w = self._goal.copy()  # exactly T, free of frame round trips
         return result

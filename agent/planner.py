@@ -81,20 +81,20 @@ def _mover_ahead(ms: MeasurementSet, bearing: float, distance: float) -> bool:
     movers = ms.moving | ms.unconfirmed
     if ms.bodies is not None:
         movers = movers | ms.bodies
-    if not movers.any():
+    if not np.count_nonzero(movers):
         return False
     pts = ms.points[movers]
     near = np.hypot(pts[:, 0], pts[:, 1]) <= distance
     rel = np.arctan2(pts[:, 1], pts[:, 0]) - bearing
     rel = np.pi - np.mod(np.pi - rel, 2.0 * np.pi)
-    return bool(np.any(near & (np.abs(rel) <= _YIELD_SECTOR)))
+    return bool(np.count_nonzero(near & (np.abs(rel) <= _YIELD_SECTOR)))
 
 
 def _blind_zone_pulled_in(ms: MeasurementSet, range_min: float, r_body: float) -> MeasurementSet:
     """Points read at range_min or closer moved in to ``r_body + gap`` along their beam."""
     norms = np.hypot(ms.points[:, 0], ms.points[:, 1])
     blind = norms <= range_min * (1.0 + 1e-9)
-    if not blind.any():
+    if not np.count_nonzero(blind):
         return ms
     scale = np.where(blind, (r_body + _BLIND_ZONE_GAP_M) / np.maximum(norms, 1e-12), 1.0)
     return replace(ms, points=ms.points * scale[:, None])
@@ -123,7 +123,7 @@ class Planner:
         g = validate_goal(goal)
         ms = measurement_points(scan, p)
         bearing = math.atan2(g[1], g[0])
-        directions = np.append(scan.angles(), bearing)
+        directions = np.concatenate((scan.angles(), (bearing,)))
         goal_idx = directions.shape[0] - 1
         # the beams' rows are fixed per scan layout; only the goal bearing's is new
         basis = np.concatenate([scan.basis(), direction_basis(directions[goal_idx:])])
@@ -139,13 +139,13 @@ class Planner:
         # is only known to be "at range_min or closer", so once inside it the robot
         # would creep on an optimistic range.
         D = d_for(ms, max(p.r_inflated, p.range_min))
-        if not D.max() > 0.0:
+        if not np.maximum.reduce(D) > 0.0:
             # The margin-free retry lets a crowded robot move away, never closer: a
             # too-close point is put where it may really be, just outside the body.
             D = d_for(_blind_zone_pulled_in(ms, p.range_min, p.r_body),
                       p.r_body + _RELAXED_GAP_M)
             status = "margin_relaxed"
-        if not D.max() > 0.0:
+        if not np.maximum.reduce(D) > 0.0:
             self._stall_since = None
             return PlanResult(directions, D, np.zeros(2), 0.0, "holding", False)
 

@@ -121,7 +121,7 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         vel = np.asarray(scan.velocities, dtype=float)
         if vel.shape != (n, 2):
             raise InvalidScanError(f"velocities have shape {vel.shape}, expected ({n}, 2)")
-        if not np.isfinite(vel).all():
+        if np.count_nonzero(np.isfinite(vel)) != vel.size:
             raise InvalidScanError("velocities must be finite")
     moving = _beam_flags("moving", scan.moving, n)
     if moving is None:

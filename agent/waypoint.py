@@ -35,7 +35,7 @@ def closest_on_rays(
     dist2 = np.maximum(float(goal @ goal) - s * (2.0 * proj - s), 0.0)
     if allowed is not None:
         dist2 = np.where(allowed, dist2, np.inf)
-    n = int(np.argmin(dist2))
+    n = int(dist2.argmin())
     return n, float(s[n]), float(np.sqrt(dist2[n]))
 
 
@@ -61,7 +61,7 @@ def side_step(
     rel = np.pi - np.mod(np.pi - (directions - goal_bearing), 2.0 * np.pi)
     s = np.minimum(D, step)
     score = np.where(rel < 0.0, s * (1.0 + np.cos(rel)), 0.0)
-    n = int(np.argmax(score))
+    n = int(score.argmax())
     if score[n] <= 0.0:
         return None
     return n, float(s[n])

@@ -13,6 +13,7 @@ position stays at the start, on the bearing of the points.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,28 @@ __all__ = ["DiscFit", "fit_discs", "tangent_radius"]
 
 _DAMPING = 1e-3
 
+
+def _load_batched_solve() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The LAPACK kernel behind ``np.linalg.solve`` (same gesv, same bits), called directly.
+
+    The public wrapper spends three times the solve itself on type and shape checks of a
+    handful of 3x3 systems; its singular-matrix error cannot arise here, since every
+    system is positive definite by construction (Levenberg damping on the centre, the
+    prior weight on the radius). Falls back to the public function should numpy move it.
+    """
+    try:
+        from numpy.linalg import _umath_linalg
+        gufunc = _umath_linalg.solve
+    except (ImportError, AttributeError):
+        return np.linalg.solve
+
+    def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return gufunc(a, b, signature="dd->d")
+
+    return solve
+
+
+_solve = _load_batched_solve()
 
 @dataclass(frozen=True)
 class DiscFit:
@@ -56,13 +79,14 @@ def fit_discs(points: np.ndarray, groups: np.ndarray, n_groups: int, r_ref: np.n
     inv = 1.0 / np.where(rho > 0.0, rho, 1.0)
     ux = np.bincount(groups, x * inv, n_groups)
     uy = np.bincount(groups, y * inv, n_groups)
-    near = np.minimum.reduceat(rho, np.searchsorted(groups, np.arange(n_groups)))
-    r = np.clip(r_init, r_min, r_max)
+    near = np.minimum.reduceat(rho, groups.searchsorted(np.arange(n_groups)))
+    r = np.minimum(np.maximum(r_init, r_min), r_max)  # np.clip, without its wrapper
     scale = (near + r) / np.maximum(np.hypot(ux, uy), 1e-12)
     cx, cy = ux * scale, uy * scale
     a = np.zeros((n_groups, 3, 3))
     a[:, 2, 2] = counts + weight
     damp = _DAMPING * counts
+    g = np.empty((n_groups, 3, 1))
     for _ in range(iterations):
         dx, dy = x - cx[groups], y - cy[groups]
         d = np.maximum(np.hypot(dx, dy), 1e-12)
@@ -75,14 +99,17 @@ def fit_discs(points: np.ndarray, groups: np.ndarray, n_groups: int, r_ref: np.n
         a[:, 0, 2] = a[:, 2, 0] = sx
         a[:, 1, 2] = a[:, 2, 1] = sy
         # normal equations with J = [-jx, -jy, -1]: (J^T J) step = -J^T e - prior
-        g = np.stack([np.bincount(groups, jx * e, n_groups),
-                      np.bincount(groups, jy * e, n_groups),
-                      np.bincount(groups, e, n_groups) - weight * (r - r_ref)], axis=1)
-        step = np.linalg.solve(a, g[:, :, None])[:, :, 0]
-        cx, cy = cx + step[:, 0], cy + step[:, 1]
-        r = np.clip(r + step[:, 2], r_min, r_max)
+        g[:, 0, 0] = np.bincount(groups, jx * e, n_groups)
+        g[:, 1, 0] = np.bincount(groups, jy * e, n_groups)
+        g[:, 2, 0] = np.bincount(groups, e, n_groups) - weight * (r - r_ref)
+        step = _solve(a, g)
+        cx, cy = cx + step[:, 0, 0], cy + step[:, 1, 0]
+        r = np.minimum(np.maximum(r + step[:, 2, 0], r_min), r_max)
     d = np.hypot(x - cx[groups], y - cy[groups])
     e = d - r[groups]
     rms = np.sqrt(np.bincount(groups, e * e, n_groups) / counts)
-    return DiscFit(centres=np.stack([cx, cy], axis=1), radii=r, rms=rms,
+    centres = np.empty((n_groups, 2))
+    centres[:, 0] = cx
+    centres[:, 1] = cy
+    return DiscFit(centres=centres, radii=r, rms=rms,
                    counts=counts.astype(np.int64))

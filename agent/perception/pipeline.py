@@ -26,7 +26,7 @@ from agent.perception.segment import (
     scan_geometry,
     structure_mask,
 )
-from agent.perception.tracker import Tracker
+from agent.perception.tracker import Tracker, c_einsum
 
 __all__ = ["BeamMotion", "Perception", "TrackSnapshot"]
 
@@ -86,9 +86,10 @@ def _validate(ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: f
     if r.ndim != 1 or a.shape != r.shape:
         raise InvalidPerceptionInputError(
             f"ranges {r.shape} and angles {a.shape} must be 1-D of one length")
-    if (known_angles is None or a.tobytes() != known_angles) and not np.all(np.isfinite(a)):
+    if ((known_angles is None or a.tobytes() != known_angles)
+            and np.count_nonzero(np.isfinite(a)) != a.shape[0]):
         raise InvalidPerceptionInputError("angles must be finite")
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not all(math.isfinite(v) for v in p.tolist()):
         raise InvalidPerceptionInputError(f"pose must be a finite [x, y, yaw], got {p.tolist()}")
     if not math.isfinite(stamp):
         raise InvalidPerceptionInputError(f"stamp must be finite, got {stamp}")
@@ -219,7 +220,7 @@ class Perception:
             vel = t.x[rows, 2:]
             speed = np.hypot(vel[:, 0], vel[:, 1])
             u = vel / np.where(speed > 0.0, speed, 1.0)[:, None]
-            speed_std = np.sqrt(np.maximum(np.einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
+            speed_std = np.sqrt(np.maximum(c_einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
                                            0.0))
             confirmed = tracked & t.confirmed[rows]
             untrusted = tracked & (~confirmed | (speed > p.max_speed_mps))

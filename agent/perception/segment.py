@@ -9,6 +9,7 @@ never do, and they always break a cluster.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -97,7 +98,7 @@ def scan_geometry(angles: np.ndarray, params: PerceptionParams) -> ScanGeometry:
                         full_turn=_full_turn(_shift(dphi, 1)) if n else False,
                         spacing=spacing, sin_dphi=np.sin(dphi),
                         sin_room=np.sin(np.where(narrow, room, 1.0)),
-                        wide=None if narrow.all() else ~narrow)
+                        wide=None if np.count_nonzero(narrow) == n else ~narrow)
 
 
 @dataclass(frozen=True)
@@ -129,7 +130,7 @@ class Runs:
     @cached_property
     def groups(self) -> np.ndarray:
         """(K,) run index of every entry of order."""
-        return np.repeat(np.arange(len(self)), self.sizes)
+        return np.arange(len(self)).repeat(self.sizes)
 
     def split(self) -> list[np.ndarray]:
         """Beam indices of every run."""
@@ -142,9 +143,11 @@ class Runs:
         return out
 
     def select(self, keep: np.ndarray) -> Runs:
-        """The runs where keep (R,) is true."""
+        """The runs where keep (R,) is true (self when that is all of them)."""
+        if np.count_nonzero(keep) == keep.shape[0]:
+            return self
         sizes = self.sizes[keep]
-        order = self.order[np.repeat(keep, self.sizes)]
+        order = self.order[keep.repeat(self.sizes)]
         starts = np.zeros(sizes.shape[0], np.int64)
         np.cumsum(sizes[:-1], out=starts[1:])
         return Runs(order, starts, sizes)
@@ -158,13 +161,13 @@ def runs_of(inside: np.ndarray, cont: np.ndarray) -> Runs:
     start = inside & ~cont
     s = start.nonzero()[0]
     if s.size == 0:
-        if n and inside.all():  # a closed ring without a single break
+        if n and np.count_nonzero(inside) == n:  # a closed ring without a single break
             return Runs(np.arange(n), np.zeros(1, np.int64), np.array([n]))
         return Runs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
     # rotate to the first start: a run across the seam becomes contiguous at the end
     order = inside.nonzero()[0]
     if s[0]:
-        k = int(np.searchsorted(order, s[0]))
+        k = int(order.searchsorted(s[0]))
         order = np.concatenate([order[k:], order[:k]])
     starts = start[order].nonzero()[0]
     sizes = np.empty_like(starts)
@@ -227,18 +230,25 @@ def _iepf_leaves(q: np.ndarray, runs: Runs, candidate: np.ndarray, tol: float, n
     at = np.minimum.reduceat(np.where(cross == peak[g], pos, xs.shape[0]), first)
     leaves: list[tuple[int, int]] = []
     stack: list[tuple[int, int]] = []
+    fl, ll, dxl, dyl = first.tolist(), last.tolist(), dx.tolist(), dy.tolist()
+    pl, al = peak.tolist(), at.tolist()
     for k in candidate.nonzero()[0].tolist():
-        a, b = int(first[k]), int(last[k])
-        _iepf_decide(a, b, float(dx[k]), float(dy[k]), float(peak[k]), int(at[k]) - a, tol,
-                     l_min2, stack, leaves)
+        a = fl[k]
+        _iepf_decide(a, ll[k], dxl[k], dyl[k], pl[k], al[k] - a, tol, l_min2, stack, leaves)
     while stack:
         a, b = stack.pop()
         if b - a + 1 < n_min:
             continue
         px, py = float(xs[a]), float(ys[a])
         ux, uy = float(xs[b]) - px, float(ys[b]) - py
-        c = np.abs((xs[a:b + 1] - px) * uy - (ys[a:b + 1] - py) * ux)
-        m = int(np.argmax(c))
+        # |(x - px) uy - (y - py) ux|, operation for operation, in two buffers
+        c = xs[a:b + 1] - px
+        c *= uy
+        t = ys[a:b + 1] - py
+        t *= ux
+        c -= t
+        np.abs(c, out=c)
+        m = int(c.argmax())
         _iepf_decide(a, b, ux, uy, float(c[m]), m, tol, l_min2, stack, leaves)
     return leaves
 
@@ -273,6 +283,15 @@ def _ring(a: np.ndarray) -> np.ndarray:
     return a[np.arange(-2, n + 2) % n]
 
 
+@functools.lru_cache(maxsize=8)
+def _inner_beams(n: int) -> np.ndarray:
+    """(3, n) indices into a :func:`_ring` of n beams of beams i - 1, i and i + 1 (per
+    scan layout, like the ring itself)."""
+    out = np.arange(1, 4)[:, None] + np.arange(n)[None, :]
+    out.flags.writeable = False
+    return out
+
+
 def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
                      full_turn: bool) -> np.ndarray:
     """(B,) bool: beams covered by a window of 5 beams of one cluster whose three inner
@@ -286,8 +305,11 @@ def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
     dx, dy = xe[4:] - ax, ye[4:] - ay  # to beam i + 2
     lim = tol * np.hypot(dx, dy)
     ok = (labels >= 0) & (le[:n] == labels) & (le[4:] == labels)
-    for k in (1, 2, 3):  # beams i - 1, i, i + 1
-        ok &= np.abs((xe[k:k + n] - ax) * dy - (ye[k:k + n] - ay) * dx) <= lim
+    inner = _inner_beams(n)  # (3, B): beams i - 1, i, i + 1, all three rows at once
+    within = np.abs((xe[inner] - ax) * dy - (ye[inner] - ay) * dx) <= lim
+    ok &= within[0]
+    ok &= within[1]
+    ok &= within[2]
     if not full_turn:
         ok[:2] = ok[-2:] = False
     oe = _ring(ok)
@@ -312,27 +334,31 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     mask = np.zeros(n, dtype=bool)
     n_min, l_min2, tol = params.line_min_beams, params.line_min_length_m ** 2, params.line_tol_m
     straight = locally_straight(points, cl.labels(n), tol, full_turn)
-    st = runs_of(straight, link & straight & np.concatenate([straight[-1:], straight[:-1]]))
+    # (runs_of reads cont only where straight holds, so cont need not repeat it)
+    st = runs_of(straight, link & np.concatenate([straight[-1:], straight[:-1]]))
     long_enough = st.sizes >= n_min
     walls: list[tuple[int, int]] = []
-    if long_enough.any():
+    if np.count_nonzero(long_enough):
         # bounding box, not chord: a run around the robot can end next to where it began
         q = points[st.order]
         box = (np.maximum.reduceat(q, st.starts) - np.minimum.reduceat(q, st.starts))
-        long_enough &= (box * box).sum(axis=1) >= l_min2
-        if long_enough.any():
+        box *= box
+        long_enough &= box[:, 0] + box[:, 1] >= l_min2
+        if np.count_nonzero(long_enough):
             walls = _iepf_leaves(q, st, long_enough, tol, n_min, l_min2)
     if not walls:
         return mask, mask.copy()
-    for a, b in walls:
-        mask[st.order[a:b + 1]] = True
+    ends = np.array(walls)  # (L, 2): first and last index into q of every wall
+    # beams of the walls at once: +1 at the first index of every wall, -1 past its last
+    k = q.shape[0] + 1
+    cover = np.bincount(ends[:, 0], minlength=k) - np.bincount(ends[:, 1] + 1, minlength=k)
+    mask[st.order[cover.cumsum()[:-1] > 0]] = True
     rest = (good & ~mask).nonzero()[0]
     on_line = mask.copy()
     if rest.size == 0:
         return mask, on_line
-    ends = q[np.array(walls)]  # (L, 2, 2): first and last point of every wall
-    p0 = ends[:, 0]
-    seg = ends[:, 1] - p0
+    p0 = q[ends[:, 0]]
+    seg = q[ends[:, 1]] - p0
     length = np.hypot(seg[:, 0], seg[:, 1])
     d = seg / length[:, None]
     q = points[rest]
@@ -347,8 +373,8 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     ext = params.line_min_length_m + 4.0 * step
     near_end = (along >= -ext) & (along <= length[None, :] + ext)
     on_any = off <= tol
-    mask[rest[(on_any & (near_end | grazing)).any(axis=1)]] = True
-    on_line[rest[on_any.any(axis=1)]] = True
+    mask[rest[np.logical_or.reduce(on_any & (near_end | grazing), axis=1)]] = True
+    on_line[rest[np.logical_or.reduce(on_any, axis=1)]] = True
     return mask, on_line
 
 

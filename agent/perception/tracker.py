@@ -51,6 +51,22 @@ def _load_linear_sum_assignment() -> Callable[[np.ndarray], tuple[np.ndarray, np
 
 linear_sum_assignment = _load_linear_sum_assignment()
 
+
+def _load_c_einsum() -> Callable[..., np.ndarray]:
+    """The C kernel of ``np.einsum`` (what np.einsum itself calls when not optimizing: the
+    same bits), without the wrapper's argument handling, a few us of every small call.
+    (agent.constraints has its own copy: importing it from here would be circular.)"""
+    try:
+        from numpy._core.multiarray import c_einsum as kernel
+    except ImportError:
+        return np.einsum
+    return kernel
+
+
+#: np.einsum without its Python wrapper (also used by the pipeline)
+c_einsum = _load_c_einsum()
+
+
 #: cost given to gated-out pairs; any finite cost above every gate works
 _FORBIDDEN = 1e9
 #: EMA weight of a new radius fit (only clear, well-sampled views update the radius)
@@ -92,7 +108,7 @@ def kf_update(x: np.ndarray, p: np.ndarray, z: np.ndarray,
     s_inv[:, 1, 0] = s_inv[:, 0, 1]
     s_inv /= det[:, None, None]
     gain = p[:, :, :2] @ s_inv  # (K, 4, 2) = P H^T S^-1
-    x_new = x + np.einsum("kij,kj->ki", gain, z - x[:, :2])
+    x_new = x + c_einsum("kij,kj->ki", gain, z - x[:, :2])
     p_new = p - gain @ p[:, :2, :]  # K S K^T = K H P
     return x_new, 0.5 * (p_new + p_new.transpose(0, 2, 1))
 
@@ -235,7 +251,7 @@ class Tracker:
         alive = np.where(t.confirmed, stamp - t.last_update <= p.confirmed_max_age_s,
                          t.misses <= p.tentative_max_misses)
         # rows shift when tracks die: remap before births are appended
-        if not alive.all():
+        if np.count_nonzero(alive) != alive.shape[0]:
             new_index = np.cumsum(alive) - 1
             row_of = np.where(row_of >= 0, new_index[np.maximum(row_of, 0)], -1)
             t = t.select(alive)
