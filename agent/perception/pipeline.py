@@ -199,7 +199,7 @@ class Perception:
         world = mean @ rot.T + pose[:2]
         gap = np.hypot(world[:, None, 0] - t.x[None, :, 0],
                        world[:, None, 1] - t.x[None, :, 1]) - t.radius[None, :]
-        hit = gap.min(axis=1) <= self._p.gate_max_m
+        hit = np.minimum.reduce(gap, axis=1) <= self._p.gate_max_m
         out[hit] = t.radius[gap[hit].argmin(axis=1)]
         return out
 
@@ -212,7 +212,7 @@ class Perception:
         if len(t):
             # ambiguous shape (e.g. two bodies merged) next to a track: conservative
             gap = np.hypot(z[:, None, 0] - t.x[None, :, 0], z[:, None, 1] - t.x[None, :, 1])
-            unconfirmed = (row_of < 0) & ~usable & (gap.min(axis=1)
+            unconfirmed = (row_of < 0) & ~usable & (np.minimum.reduce(gap, axis=1)
                                                     <= p.gate_max_m + p.body_radius_max)
         tracked = row_of >= 0
         rows = np.where(tracked, row_of, 0)

@@ -137,7 +137,7 @@ def associate(d2: np.ndarray, dist: np.ndarray, gate_chi2: float,
     cost = np.where(ok, d2, _FORBIDDEN)
     rows, cols = linear_sum_assignment(cost)
     keep = ok[rows, cols]
-    return rows[keep].astype(np.int64), cols[keep].astype(np.int64)
+    return rows[keep].astype(np.int64, copy=False), cols[keep].astype(np.int64, copy=False)
 
 
 @dataclass
