@@ -304,10 +304,10 @@ def _ring(a: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def _inner_beams(n: int) -> np.ndarray:
-    """(3, n) indices into a :func:`_ring` of n beams of beams i - 1, i and i + 1 (per
-    scan layout, like the ring itself)."""
-    out = np.arange(1, 4)[:, None] + np.arange(n)[None, :]
+def _window(n: int) -> np.ndarray:
+    """(5, n) indices into a :func:`_ring` of n beams: row k is beam i - 2 + k (one array
+    per scan layout, like the ring itself)."""
+    out = np.arange(5)[:, None] + np.arange(n)[None, :]
     out.flags.writeable = False
     return out
 
@@ -320,20 +320,20 @@ def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
     n = labels.shape[0]
     if n == 0:
         return np.zeros(0, dtype=bool)
-    xe, ye, le = _ring(points[:, 0]), _ring(points[:, 1]), _ring(labels)
+    pe, le = _ring(points), _ring(labels)
+    xe, ye = pe[:, 0], pe[:, 1]
     ax, ay = xe[:n], ye[:n]  # beam i - 2
     dx, dy = xe[4:] - ax, ye[4:] - ay  # to beam i + 2
     lim = tol * np.hypot(dx, dy)
     ok = (labels >= 0) & (le[:n] == labels) & (le[4:] == labels)
-    inner = _inner_beams(n)  # (3, B): beams i - 1, i, i + 1, all three rows at once
+    inner = _window(n)[1:4]  # (3, B): beams i - 1, i, i + 1, all three rows at once
     within = np.abs((xe[inner] - ax) * dy - (ye[inner] - ay) * dx) <= lim
     ok &= within[0]
     ok &= within[1]
     ok &= within[2]
     if not full_turn:
         ok[:2] = ok[-2:] = False
-    oe = _ring(ok)
-    return oe[:n] | oe[1:n + 1] | oe[2:n + 2] | oe[3:n + 3] | oe[4:]
+    return np.logical_or.reduce(_ring(ok)[_window(n)], axis=0)
 
 
 def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndarray,
@@ -398,6 +398,10 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     return mask, on_line
 
 
+#: from the first / last beam of a run to the beam beyond it
+_OUTWARD = np.array([-1, 1])
+
+
 @dataclass(frozen=True)
 class Candidates:
     """Body candidates: runs of clustered, non-structure beams.
@@ -427,11 +431,14 @@ def body_candidates(ranges: np.ndarray, good: np.ndarray, link: np.ndarray,
     n = ranges.shape[0]
     r = np.asarray(ranges, dtype=np.float64)
     free = good & ~structure
-    runs = runs_of(free, link & free & np.concatenate([free[-1:], free[:-1]]))
+    # (runs_of reads cont only where free holds, so cont need not repeat it)
+    runs = runs_of(free, link & np.concatenate([free[-1:], free[:-1]]))
     if len(runs):
         runs = runs.select(~np.logical_and.reduceat(on_line[runs.order], runs.starts))
-    edges = np.stack([runs.first, runs.last], axis=1)  # (C, 2)
-    nb = edges + np.array([-1, 1])
+    edges = np.empty((len(runs), 2), dtype=runs.order.dtype)  # (C, 2)
+    edges[:, 0] = runs.first
+    edges[:, 1] = runs.last
+    nb = edges + _OUTWARD
     outside = (nb < 0) | (nb >= n)
     rn = r[nb % n] if n else np.zeros_like(edges, dtype=np.float64)
     with np.errstate(invalid="ignore"):

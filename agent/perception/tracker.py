@@ -244,9 +244,8 @@ class Tracker:
                 t.hits[rows] += 1
                 t.last_update[rows] = stamp
                 row_of[cols] = rows
-        seen = np.zeros(len(t), dtype=bool)
-        seen[row_of[row_of >= 0]] = True
-        t.misses = np.where(seen, 0, t.misses + 1)
+        t.misses += 1
+        t.misses[row_of[row_of >= 0]] = 0
         t.confirmed |= t.hits >= p.confirm_hits
         alive = np.where(t.confirmed, stamp - t.last_update <= p.confirmed_max_age_s,
                          t.misses <= p.tentative_max_misses)
