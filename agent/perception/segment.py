@@ -383,7 +383,14 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     d = seg / length[:, None]
     q = points[rest]
     rel = q[:, None, :] - p0[None, :, :]  # (K, L, 2)
-    off = np.abs(rel[..., 0] * d[None, :, 1] - rel[..., 1] * d[None, :, 0])
+    on_any = np.abs(rel[..., 0] * d[None, :, 1] - rel[..., 1] * d[None, :, 0]) <= tol
+    hit = np.logical_or.reduce(on_any, axis=1)
+    on_line[rest[hit]] = True
+    # the rest of the test only for the beams on some wall's line (usually few)
+    k = hit.nonzero()[0]
+    if k.size == 0:
+        return mask, on_line
+    q, rel, on_any = q[k], rel[k], on_any[k]
     along = rel[..., 0] * d[None, :, 0] + rel[..., 1] * d[None, :, 1]
     rho = np.hypot(q[:, 0], q[:, 1])[:, None]
     cross = np.abs(q[:, 0, None] * d[None, :, 1] - q[:, 1, None] * d[None, :, 0])  # rho |sin|
@@ -392,9 +399,7 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     step = rho * rho * beam_spacing / np.maximum(cross, 1e-9)
     ext = params.line_min_length_m + 4.0 * step
     near_end = (along >= -ext) & (along <= length[None, :] + ext)
-    on_any = off <= tol
-    mask[rest[np.logical_or.reduce(on_any & (near_end | grazing), axis=1)]] = True
-    on_line[rest[np.logical_or.reduce(on_any, axis=1)]] = True
+    mask[rest[k[np.logical_or.reduce(on_any & (near_end | grazing), axis=1)]]] = True
     return mask, on_line
 
 
