@@ -209,11 +209,13 @@ class Perception:
         t = self._tracker.tracks
         n_c = row_of.shape[0]
         unconfirmed = np.zeros(n_c, dtype=bool)
-        if len(t):
-            # ambiguous shape (e.g. two bodies merged) next to a track: conservative
-            gap = np.hypot(z[:, None, 0] - t.x[None, :, 0], z[:, None, 1] - t.x[None, :, 1])
-            unconfirmed = (row_of < 0) & ~usable & (np.minimum.reduce(gap, axis=1)
-                                                    <= p.gate_max_m + p.body_radius_max)
+        # ambiguous shape (e.g. two bodies merged) next to a track: conservative
+        ambiguous = (row_of < 0) & ~usable
+        if len(t) and np.count_nonzero(ambiguous):
+            za = z[ambiguous]  # the distance test only for those (usually none)
+            gap = np.hypot(za[:, None, 0] - t.x[None, :, 0], za[:, None, 1] - t.x[None, :, 1])
+            unconfirmed[ambiguous] = (np.minimum.reduce(gap, axis=1)
+                                      <= p.gate_max_m + p.body_radius_max)
         tracked = row_of >= 0
         rows = np.where(tracked, row_of, 0)
         if len(t):

@@ -10,13 +10,17 @@ be identical, not merely close.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from agent_test_helpers import ray_cast
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.constraints import c_einsum as constraints_einsum
 from agent.perception.fit import _solve
 from agent.perception.params import PerceptionParams
+from agent.perception.pipeline import BeamMotion, Perception
 from agent.perception.segment import (
     _iepf_decide,
     _iepf_leaves,
@@ -140,6 +144,60 @@ def old_step(self, stamp, z, var, usable, radii, radius_clear, origin):
     return row_of
 
 
+def old_beam_motion(self, out, runs, row_of, usable, z, rot):
+    p = self._p
+    t = self._tracker.tracks
+    n_c = row_of.shape[0]
+    unconfirmed = np.zeros(n_c, dtype=bool)
+    if len(t):
+        # ambiguous shape (e.g. two bodies merged) next to a track: conservative
+        gap = np.hypot(z[:, None, 0] - t.x[None, :, 0], z[:, None, 1] - t.x[None, :, 1])
+        unconfirmed = (row_of < 0) & ~usable & (gap.min(axis=1)
+                                                <= p.gate_max_m + p.body_radius_max)
+    tracked = row_of >= 0
+    rows = np.where(tracked, row_of, 0)
+    if len(t):
+        vel = t.x[rows, 2:]
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        u = vel / np.where(speed > 0.0, speed, 1.0)[:, None]
+        speed_std = np.sqrt(np.maximum(np.einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
+                                       0.0))
+        confirmed = tracked & t.confirmed[rows]
+        untrusted = tracked & (~confirmed | (speed > p.max_speed_mps))
+        moving = confirmed & ~untrusted & (speed >= p.static_speed_mps)
+        unconfirmed |= untrusted
+        ids = np.where(tracked, t.ids[rows], -1)
+    else:
+        vel = np.zeros((n_c, 2))
+        speed_std = np.zeros(n_c)
+        moving = np.zeros(n_c, dtype=bool)
+        ids = np.full(n_c, -1, dtype=np.int64)
+    g, beams = runs.groups, runs.order
+    out.track_id[beams] = ids[g]
+    out.unconfirmed[beams] = unconfirmed[g]
+    out.moving[beams] = moving[g]
+    out.velocities[beams] = np.where(moving[:, None], vel @ rot, 0.0)[g]  # R^T v
+    out.speed_std[beams] = np.where(moving, speed_std, 0.0)[g]
+    return out
+
+
+class _CheckedPerception(Perception):
+    """The pipeline, with every beam-motion step also run by the old code on the same
+    state (from a fresh static output) and compared."""
+
+    checked = 0
+
+    def _beam_motion(self, out, runs, row_of, usable, z, rot):
+        n = out.track_id.shape[0]
+        old = old_beam_motion(self, BeamMotion.static(n), runs, row_of, usable, z, rot)
+        new = super()._beam_motion(out, runs, row_of, usable, z, rot)
+        for f in ("velocities", "speed_std", "track_id", "moving", "unconfirmed"):
+            a, b = getattr(new, f), getattr(old, f)
+            assert a.dtype == b.dtype and np.array_equal(a, b), f
+        self.checked += 1
+        return new
+
+
 # ---- inputs ------------------------------------------------------------------------------
 
 
@@ -245,3 +303,26 @@ def test_direct_einsum_is_numpys(seed: int, k: int) -> None:
                               np.einsum("ci,cij,cj->c", u, p, u))
         assert np.array_equal(kernel("nk,km->nm", basis, lifted),
                               np.einsum("nk,km->nm", basis, lifted))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seeds, st.integers(1, 6), st.sampled_from([0.0, 0.01, 0.03]))
+def test_beam_motion_matches_old(seed: int, n_discs: int, noise: float) -> None:
+    """Discs walking (some merging, some leaving the room) past a moving robot, 12 scans."""
+    rng = np.random.default_rng(seed)
+    perception = _CheckedPerception(PerceptionParams())
+    angles = -math.pi + (2.0 * math.pi / 360) * np.arange(360)
+    walls = [(-4.0, -4.0, 4.0, -4.0), (4.0, -4.0, 4.0, 4.0), (4.0, 4.0, -4.0, 4.0),
+             (-4.0, 4.0, -4.0, -4.0)]
+    start = rng.uniform(-3.5, 3.5, (n_discs, 2))
+    vel = rng.normal(0.0, 1.0, (n_discs, 2))
+    radius = rng.uniform(0.1, 0.35, n_discs)
+    for k in range(12):
+        stamp = 0.1 * k
+        centres = start + stamp * vel
+        pose = np.array([0.2 * stamp, -0.1 * stamp, 0.3 * stamp])
+        discs = [(x, y, r) for (x, y), r in zip(centres.tolist(), radius.tolist(), strict=True)]
+        ranges = ray_cast(pose[:2], float(pose[2]), angles, discs, walls, 8.0)
+        ranges = ranges + rng.normal(0.0, noise, ranges.shape)
+        perception.update(ranges, angles, pose, stamp, 0.16, 8.0)
+    assert perception.checked > 0
