@@ -9,7 +9,6 @@ never do, and they always break a cluster.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -303,15 +302,6 @@ def _ring(a: np.ndarray) -> np.ndarray:
     return a[np.arange(-2, n + 2) % n]
 
 
-@functools.lru_cache(maxsize=8)
-def _window(n: int) -> np.ndarray:
-    """(5, n) indices into a :func:`_ring` of n beams: row k is beam i - 2 + k (one array
-    per scan layout, like the ring itself)."""
-    out = np.arange(5)[:, None] + np.arange(n)[None, :]
-    out.flags.writeable = False
-    return out
-
-
 def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
                      full_turn: bool) -> np.ndarray:
     """(B,) bool: beams covered by a window of 5 beams of one cluster whose three inner
@@ -320,20 +310,17 @@ def locally_straight(points: np.ndarray, labels: np.ndarray, tol: float,
     n = labels.shape[0]
     if n == 0:
         return np.zeros(0, dtype=bool)
-    pe, le = _ring(points), _ring(labels)
-    xe, ye = pe[:, 0], pe[:, 1]
+    xe, ye, le = _ring(points[:, 0]), _ring(points[:, 1]), _ring(labels)
     ax, ay = xe[:n], ye[:n]  # beam i - 2
     dx, dy = xe[4:] - ax, ye[4:] - ay  # to beam i + 2
     lim = tol * np.hypot(dx, dy)
     ok = (labels >= 0) & (le[:n] == labels) & (le[4:] == labels)
-    inner = _window(n)[1:4]  # (3, B): beams i - 1, i, i + 1, all three rows at once
-    within = np.abs((xe[inner] - ax) * dy - (ye[inner] - ay) * dx) <= lim
-    ok &= within[0]
-    ok &= within[1]
-    ok &= within[2]
+    for k in (1, 2, 3):  # beams i - 1, i, i + 1
+        ok &= np.abs((xe[k:k + n] - ax) * dy - (ye[k:k + n] - ay) * dx) <= lim
     if not full_turn:
         ok[:2] = ok[-2:] = False
-    return np.logical_or.reduce(_ring(ok)[_window(n)], axis=0)
+    oe = _ring(ok)
+    return oe[:n] | oe[1:n + 1] | oe[2:n + 2] | oe[3:n + 3] | oe[4:]
 
 
 def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndarray,

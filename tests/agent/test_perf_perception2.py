@@ -1,8 +1,8 @@
 """The second perception speed-up against the code it replaced, bit for bit.
 
 The ``old_*`` functions are main's code before this pass, verbatim (docstrings dropped):
-IEPF with every split on numpy arrays, the 5-beam straightness window as three slices
-and four ORs, the tracker step that counted misses through a ``seen`` mask, and
+IEPF with every split on numpy arrays, the beam motion that measured every candidate's
+distance to the tracks, the tracker step that counted misses through a ``seen`` mask, and
 ``np.linalg.solve`` behind the disc fit. Inputs vary with hypothesis, and include ties
 (points on a grid, repeated points) where "the first peak" matters; every output must
 be identical, not merely close.
@@ -24,8 +24,6 @@ from agent.perception.pipeline import BeamMotion, Perception
 from agent.perception.segment import (
     _iepf_decide,
     _iepf_leaves,
-    _ring,
-    locally_straight,
     runs_of,
 )
 from agent.perception.tracker import (
@@ -68,23 +66,6 @@ def old_iepf_leaves(q, runs, candidate, tol, n_min, l_min2):
         m = int(np.argmax(c))
         _iepf_decide(a, b, ux, uy, float(c[m]), m, tol, l_min2, stack, leaves)
     return leaves
-
-
-def old_locally_straight(points, labels, tol, full_turn):
-    n = labels.shape[0]
-    if n == 0:
-        return np.zeros(0, dtype=bool)
-    xe, ye, le = _ring(points[:, 0]), _ring(points[:, 1]), _ring(labels)
-    ax, ay = xe[:n], ye[:n]  # beam i - 2
-    dx, dy = xe[4:] - ax, ye[4:] - ay  # to beam i + 2
-    lim = tol * np.hypot(dx, dy)
-    ok = (labels >= 0) & (le[:n] == labels) & (le[4:] == labels)
-    for k in (1, 2, 3):  # beams i - 1, i, i + 1
-        ok &= np.abs((xe[k:k + n] - ax) * dy - (ye[k:k + n] - ay) * dx) <= lim
-    if not full_turn:
-        ok[:2] = ok[-2:] = False
-    oe = _ring(ok)
-    return oe[:n] | oe[1:n + 1] | oe[2:n + 2] | oe[3:n + 3] | oe[4:]
 
 
 def old_associate(d2, dist, gate_chi2, gate_max):
@@ -236,19 +217,6 @@ def test_iepf_matches_old(seed: int, sizes: list[int], grid: bool, tol: float,
     old = old_iepf_leaves(q, runs, candidate, tol, n_min, l_min2)
     new = _iepf_leaves(q, runs, candidate, tol, n_min, l_min2)
     assert new == old
-
-
-@settings(max_examples=200, deadline=None)
-@given(seeds, st.integers(1, 400), st.booleans(), st.booleans(), st.sampled_from([0.01, 0.05]))
-def test_locally_straight_matches_old(seed: int, n: int, full_turn: bool, grid: bool,
-                                      tol: float) -> None:
-    rng = np.random.default_rng(seed)
-    pts = _polyline(rng, n, grid)
-    labels = np.sort(rng.integers(-1, max(1, n // 20) + 1, n))
-    labels[rng.random(n) < 0.1] = -1
-    new = locally_straight(pts, labels, tol, full_turn)
-    old = old_locally_straight(pts, labels, tol, full_turn)
-    assert new.dtype == old.dtype and np.array_equal(new, old)
 
 
 @settings(max_examples=100, deadline=None)
