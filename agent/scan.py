@@ -142,12 +142,13 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         )
     valid = ~invalid
     no_return = valid & (ranges > params.range_max)  # includes +inf
-    rho = np.minimum(np.maximum(np.where(valid, ranges, params.range_max), params.range_min),
-                     params.range_max)
-    # sensing-limit points are where sensing ended, not bodies: static
-    moving = moving & ~no_return
-    unconfirmed = unconfirmed & ~no_return
-    bodies = bodies & ~no_return
+    known = ranges if n_invalid == 0 else np.where(valid, ranges, params.range_max)
+    rho = np.minimum(np.maximum(known, params.range_min), params.range_max)
+    if np.count_nonzero(no_return):
+        # sensing-limit points are where sensing ended, not bodies: static
+        moving = moving & ~no_return
+        unconfirmed = unconfirmed & ~no_return
+        bodies = bodies & ~no_return
     vel = np.where(moving[:, None], vel, 0.0)
 
     unit = scan.basis()
