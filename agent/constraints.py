@@ -139,16 +139,21 @@ def _split(
     pts, vel = ms.points, ms.velocities
     worst_r = r + v_max_obstacle * horizon
     speed = np.hypot(vel[:, 0], vel[:, 1])
-    moving = ms.moving & ~ms.unconfirmed
     radii = np.full(pts.shape[0], r)
-    radii[ms.unconfirmed] = worst_r
+    if np.count_nonzero(ms.unconfirmed):
+        moving = ms.moving & ~ms.unconfirmed
+        radii[ms.unconfirmed] = worst_r
+    else:
+        moving = ms.moving
     swept = np.zeros(pts.shape[0], dtype=bool)
     # sweeps shorter than a nanometre are static points inflated by their sweep (exact
     # bound, and it keeps |v|^2 away from underflow in the closed form)
     short = speed * horizon <= 1e-9
     if mode == "exact":
         swept = moving & ~short
-        radii[moving & short] = r + speed[moving & short] * horizon
+        still = moving & short
+        if np.count_nonzero(still):
+            radii[still] = r + speed[still] * horizon
         sweep_v = vel
     elif mode == "speed_only":
         radii[moving] = r + speed[moving] * horizon
