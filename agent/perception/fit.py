@@ -45,6 +45,7 @@ def _load_batched_solve() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
 
 _solve = _load_batched_solve()
 
+
 @dataclass(frozen=True)
 class DiscFit:
     """centres (C, 2) m, radii (C,) m, rms (C,) m residual, counts (C,) points per group."""

@@ -263,7 +263,8 @@ _SCALAR_PIECE = 24
 def _peak_scalar(xs: list[float], ys: list[float], px: float, py: float, ux: float,
                  uy: float) -> tuple[int, float]:
     """(first index, value) of the largest ``|(x - px) uy - (y - py) ux|``: the same IEEE
-    operations as the array form, so the same bits."""
+    operations as the array form, so the same bits (for finite points, as wall candidates
+    are: they come from good beams)."""
     best_m, best = 0, -1.0
     for m, (x, y) in enumerate(zip(xs, ys, strict=True)):
         c = abs((x - px) * uy - (y - py) * ux)
@@ -357,8 +358,9 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
         return mask, mask.copy()
     ends = np.array(walls)  # (L, 2): first and last index into q of every wall
     # beams of the walls at once: +1 at the first index of every wall, -1 past its last
-    k = q.shape[0] + 1
-    cover = np.bincount(ends[:, 0], minlength=k) - np.bincount(ends[:, 1] + 1, minlength=k)
+    bins = q.shape[0] + 1
+    cover = (np.bincount(ends[:, 0], minlength=bins)
+             - np.bincount(ends[:, 1] + 1, minlength=bins))
     mask[st.order[cover.cumsum()[:-1] > 0]] = True
     rest = (good & ~mask).nonzero()[0]
     on_line = mask.copy()
@@ -374,10 +376,10 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     hit = np.logical_or.reduce(on_any, axis=1)
     on_line[rest[hit]] = True
     # the rest of the test only for the beams on some wall's line (usually few)
-    k = hit.nonzero()[0]
-    if k.size == 0:
+    lined = hit.nonzero()[0]
+    if lined.size == 0:
         return mask, on_line
-    q, rel, on_any = q[k], rel[k], on_any[k]
+    q, rel, on_any = q[lined], rel[lined], on_any[lined]
     along = rel[..., 0] * d[None, :, 0] + rel[..., 1] * d[None, :, 1]
     rho = np.hypot(q[:, 0], q[:, 1])[:, None]
     cross = np.abs(q[:, 0, None] * d[None, :, 1] - q[:, 1, None] * d[None, :, 0])  # rho |sin|
@@ -386,7 +388,7 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     step = rho * rho * beam_spacing / np.maximum(cross, 1e-9)
     ext = params.line_min_length_m + 4.0 * step
     near_end = (along >= -ext) & (along <= length[None, :] + ext)
-    mask[rest[k[np.logical_or.reduce(on_any & (near_end | grazing), axis=1)]]] = True
+    mask[rest[lined[np.logical_or.reduce(on_any & (near_end | grazing), axis=1)]]] = True
     return mask, on_line
 
 
