@@ -225,8 +225,8 @@ def compute_D(
         else:
             bound = np.full((n, mp.shape[0]), np.inf)
             bound[:, ok] = _h_matrix(basis, lift_static(mid[ok], rb[ok]))
-        # flatnonzero + divmod: same pairs, same order, 4x cheaper than 2-D nonzero
-        ni, mi = np.divmod(np.flatnonzero(bound > h_max[:, None]), bound.shape[1])
+        # flat nonzero + divmod: same pairs, same order, 4x cheaper than 2-D nonzero
+        ni, mi = np.divmod((bound > h_max[:, None]).ravel().nonzero()[0], bound.shape[1])
         if ni.size:
             tab = _segment_table(mp, mv, r)[:, mi]
             h = _swept_pairs(basis[ni, 0], basis[ni, 1], tab, r, horizon)
