@@ -18,12 +18,28 @@ pairs whose provable upper bound could beat the current max.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from agent.params import VelocityMode
 from agent.scan import MeasurementSet
 
-__all__ = ["compute_D", "direction_basis", "lift_static", "swept_h"]
+__all__ = ["c_einsum", "compute_D", "direction_basis", "lift_static", "swept_h"]
+
+
+def _load_c_einsum() -> Callable[..., np.ndarray]:
+    """The C kernel of ``np.einsum`` (what np.einsum itself calls when not optimizing: the
+    same bits), without the wrapper's argument handling, a few us of every small call."""
+    try:
+        from numpy._core.multiarray import c_einsum as kernel
+    except ImportError:
+        return np.einsum
+    return kernel
+
+
+#: np.einsum without its Python wrapper (agent.perception.tracker has its own copy)
+c_einsum = _load_c_einsum()
 
 
 def direction_basis(directions: np.ndarray) -> np.ndarray:
@@ -113,7 +129,7 @@ def _swept_pairs(
 def _h_matrix(basis: np.ndarray, lifted: np.ndarray) -> np.ndarray:
     """(N, K) h for every pair; einsum, because BLAS dgemm with an inner size of 3 is
     several times slower on the machines we measured."""
-    return np.einsum("nk,km->nm", basis, lifted)
+    return c_einsum("nk,km->nm", basis, lifted)
 
 
 def _split(
@@ -123,16 +139,21 @@ def _split(
     pts, vel = ms.points, ms.velocities
     worst_r = r + v_max_obstacle * horizon
     speed = np.hypot(vel[:, 0], vel[:, 1])
-    moving = ms.moving & ~ms.unconfirmed
     radii = np.full(pts.shape[0], r)
-    radii[ms.unconfirmed] = worst_r
+    if np.count_nonzero(ms.unconfirmed):
+        moving = ms.moving & ~ms.unconfirmed
+        radii[ms.unconfirmed] = worst_r
+    else:
+        moving = ms.moving
     swept = np.zeros(pts.shape[0], dtype=bool)
     # sweeps shorter than a nanometre are static points inflated by their sweep (exact
     # bound, and it keeps |v|^2 away from underflow in the closed form)
     short = speed * horizon <= 1e-9
     if mode == "exact":
         swept = moving & ~short
-        radii[moving & short] = r + speed[moving & short] * horizon
+        still = moving & short
+        if np.count_nonzero(still):
+            radii[still] = r + speed[still] * horizon
         sweep_v = vel
     elif mode == "speed_only":
         radii[moving] = r + speed[moving] * horizon
@@ -145,7 +166,7 @@ def _split(
     else:  # worst_case
         radii[moving] = worst_r
         sweep_v = vel
-    if not swept.any():
+    if not np.count_nonzero(swept):
         return pts, radii, pts[:0], sweep_v[:0]
     keep = ~swept
     return pts[keep], radii[keep], pts[swept], sweep_v[swept]
@@ -175,14 +196,14 @@ def compute_D(
     zeros = np.zeros(n)
     sp, sr, mp, mv = _split(points, r, horizon, mode, v_max_obstacle)
 
-    if (sp[:, 0] * sp[:, 0] + sp[:, 1] * sp[:, 1] <= sr * sr).any():
+    if np.count_nonzero(sp[:, 0] * sp[:, 0] + sp[:, 1] * sp[:, 1] <= sr * sr):
         return zeros
     if mp.shape[0]:
         mx, my, vx, vy = mp[:, 0], mp[:, 1], mv[:, 0], mv[:, 1]
         w = vx * vx + vy * vy
         t_close = np.minimum(np.maximum(-(mx * vx + my * vy) / w, 0.0), horizon)
         cx, cy = mx + t_close * vx, my + t_close * vy
-        if (cx * cx + cy * cy <= r * r).any():
+        if np.count_nonzero(cx * cx + cy * cy <= r * r):
             return zeros
         sp = np.concatenate([sp, mp, mp + horizon * mv])
         sr = np.concatenate([sr, np.full(2 * mp.shape[0], r)])
@@ -190,7 +211,8 @@ def compute_D(
     floor = 1.0 / range_max  # h at or below this cannot bring D under range_max
     h_max = np.full(n, floor)
     if sp.shape[0]:
-        np.maximum(h_max, _h_matrix(basis, lift_static(sp, sr)).max(axis=1), out=h_max)
+        np.maximum(h_max, np.maximum.reduce(_h_matrix(basis, lift_static(sp, sr)), axis=1),
+                   out=h_max)
 
     if mp.shape[0]:
         # every point of the segment lies within |v|T/2 of its midpoint, so the static
@@ -198,13 +220,13 @@ def compute_D(
         mid = mp + 0.5 * horizon * mv
         rb = r + 0.5 * horizon * np.sqrt(w)
         ok = mid[:, 0] * mid[:, 0] + mid[:, 1] * mid[:, 1] > rb * rb
-        if ok.all():
+        if np.count_nonzero(ok) == ok.shape[0]:
             bound = _h_matrix(basis, lift_static(mid, rb))
         else:
             bound = np.full((n, mp.shape[0]), np.inf)
             bound[:, ok] = _h_matrix(basis, lift_static(mid[ok], rb[ok]))
-        # flatnonzero + divmod: same pairs, same order, 4x cheaper than 2-D nonzero
-        ni, mi = np.divmod(np.flatnonzero(bound > h_max[:, None]), bound.shape[1])
+        # flat nonzero + divmod: same pairs, same order, 4x cheaper than 2-D nonzero
+        ni, mi = np.divmod((bound > h_max[:, None]).ravel().nonzero()[0], bound.shape[1])
         if ni.size:
             tab = _segment_table(mp, mv, r)[:, mi]
             h = _swept_pairs(basis[ni, 0], basis[ni, 1], tab, r, horizon)

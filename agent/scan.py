@@ -121,7 +121,7 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         vel = np.asarray(scan.velocities, dtype=float)
         if vel.shape != (n, 2):
             raise InvalidScanError(f"velocities have shape {vel.shape}, expected ({n}, 2)")
-        if not np.isfinite(vel).all():
+        if np.count_nonzero(np.isfinite(vel)) != vel.size:
             raise InvalidScanError("velocities must be finite")
     moving = _beam_flags("moving", scan.moving, n)
     if moving is None:
@@ -142,12 +142,13 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         )
     valid = ~invalid
     no_return = valid & (ranges > params.range_max)  # includes +inf
-    rho = np.minimum(np.maximum(np.where(valid, ranges, params.range_max), params.range_min),
-                     params.range_max)
-    # sensing-limit points are where sensing ended, not bodies: static
-    moving = moving & ~no_return
-    unconfirmed = unconfirmed & ~no_return
-    bodies = bodies & ~no_return
+    known = ranges if n_invalid == 0 else np.where(valid, ranges, params.range_max)
+    rho = np.minimum(np.maximum(known, params.range_min), params.range_max)
+    if np.count_nonzero(no_return):
+        # sensing-limit points are where sensing ended, not bodies: static
+        moving = moving & ~no_return
+        unconfirmed = unconfirmed & ~no_return
+        bodies = bodies & ~no_return
     vel = np.where(moving[:, None], vel, 0.0)
 
     unit = scan.basis()

@@ -26,7 +26,7 @@ from agent.perception.segment import (
     scan_geometry,
     structure_mask,
 )
-from agent.perception.tracker import Tracker
+from agent.perception.tracker import Tracker, c_einsum
 
 __all__ = ["BeamMotion", "Perception", "TrackSnapshot"]
 
@@ -86,9 +86,10 @@ def _validate(ranges: np.ndarray, angles: np.ndarray, pose: np.ndarray, stamp: f
     if r.ndim != 1 or a.shape != r.shape:
         raise InvalidPerceptionInputError(
             f"ranges {r.shape} and angles {a.shape} must be 1-D of one length")
-    if (known_angles is None or a.tobytes() != known_angles) and not np.all(np.isfinite(a)):
+    if ((known_angles is None or a.tobytes() != known_angles)
+            and np.count_nonzero(np.isfinite(a)) != a.shape[0]):
         raise InvalidPerceptionInputError("angles must be finite")
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not all(math.isfinite(v) for v in p.tolist()):
         raise InvalidPerceptionInputError(f"pose must be a finite [x, y, yaw], got {p.tolist()}")
     if not math.isfinite(stamp):
         raise InvalidPerceptionInputError(f"stamp must be finite, got {stamp}")
@@ -198,7 +199,7 @@ class Perception:
         world = mean @ rot.T + pose[:2]
         gap = np.hypot(world[:, None, 0] - t.x[None, :, 0],
                        world[:, None, 1] - t.x[None, :, 1]) - t.radius[None, :]
-        hit = gap.min(axis=1) <= self._p.gate_max_m
+        hit = np.minimum.reduce(gap, axis=1) <= self._p.gate_max_m
         out[hit] = t.radius[gap[hit].argmin(axis=1)]
         return out
 
@@ -208,18 +209,20 @@ class Perception:
         t = self._tracker.tracks
         n_c = row_of.shape[0]
         unconfirmed = np.zeros(n_c, dtype=bool)
-        if len(t):
-            # ambiguous shape (e.g. two bodies merged) next to a track: conservative
-            gap = np.hypot(z[:, None, 0] - t.x[None, :, 0], z[:, None, 1] - t.x[None, :, 1])
-            unconfirmed = (row_of < 0) & ~usable & (gap.min(axis=1)
-                                                    <= p.gate_max_m + p.body_radius_max)
+        # ambiguous shape (e.g. two bodies merged) next to a track: conservative
+        ambiguous = (row_of < 0) & ~usable
+        if len(t) and np.count_nonzero(ambiguous):
+            za = z[ambiguous]  # the distance test only for those (usually none)
+            gap = np.hypot(za[:, None, 0] - t.x[None, :, 0], za[:, None, 1] - t.x[None, :, 1])
+            unconfirmed[ambiguous] = (np.minimum.reduce(gap, axis=1)
+                                      <= p.gate_max_m + p.body_radius_max)
         tracked = row_of >= 0
         rows = np.where(tracked, row_of, 0)
         if len(t):
             vel = t.x[rows, 2:]
             speed = np.hypot(vel[:, 0], vel[:, 1])
             u = vel / np.where(speed > 0.0, speed, 1.0)[:, None]
-            speed_std = np.sqrt(np.maximum(np.einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
+            speed_std = np.sqrt(np.maximum(c_einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
                                            0.0))
             confirmed = tracked & t.confirmed[rows]
             untrusted = tracked & (~confirmed | (speed > p.max_speed_mps))

@@ -97,7 +97,7 @@ def scan_geometry(angles: np.ndarray, params: PerceptionParams) -> ScanGeometry:
                         full_turn=_full_turn(_shift(dphi, 1)) if n else False,
                         spacing=spacing, sin_dphi=np.sin(dphi),
                         sin_room=np.sin(np.where(narrow, room, 1.0)),
-                        wide=None if narrow.all() else ~narrow)
+                        wide=None if np.count_nonzero(narrow) == n else ~narrow)
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,7 @@ class Runs:
     @cached_property
     def groups(self) -> np.ndarray:
         """(K,) run index of every entry of order."""
-        return np.repeat(np.arange(len(self)), self.sizes)
+        return np.arange(len(self)).repeat(self.sizes)
 
     def split(self) -> list[np.ndarray]:
         """Beam indices of every run."""
@@ -142,9 +142,11 @@ class Runs:
         return out
 
     def select(self, keep: np.ndarray) -> Runs:
-        """The runs where keep (R,) is true."""
+        """The runs where keep (R,) is true (self when that is all of them)."""
+        if np.count_nonzero(keep) == keep.shape[0]:
+            return self
         sizes = self.sizes[keep]
-        order = self.order[np.repeat(keep, self.sizes)]
+        order = self.order[keep.repeat(self.sizes)]
         starts = np.zeros(sizes.shape[0], np.int64)
         np.cumsum(sizes[:-1], out=starts[1:])
         return Runs(order, starts, sizes)
@@ -158,13 +160,13 @@ def runs_of(inside: np.ndarray, cont: np.ndarray) -> Runs:
     start = inside & ~cont
     s = start.nonzero()[0]
     if s.size == 0:
-        if n and inside.all():  # a closed ring without a single break
+        if n and np.count_nonzero(inside) == n:  # a closed ring without a single break
             return Runs(np.arange(n), np.zeros(1, np.int64), np.array([n]))
         return Runs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
     # rotate to the first start: a run across the seam becomes contiguous at the end
     order = inside.nonzero()[0]
     if s[0]:
-        k = int(np.searchsorted(order, s[0]))
+        k = int(order.searchsorted(s[0]))
         order = np.concatenate([order[k:], order[:k]])
     starts = start[order].nonzero()[0]
     sizes = np.empty_like(starts)
@@ -227,20 +229,48 @@ def _iepf_leaves(q: np.ndarray, runs: Runs, candidate: np.ndarray, tol: float, n
     at = np.minimum.reduceat(np.where(cross == peak[g], pos, xs.shape[0]), first)
     leaves: list[tuple[int, int]] = []
     stack: list[tuple[int, int]] = []
+    fl, ll, dxl, dyl = first.tolist(), last.tolist(), dx.tolist(), dy.tolist()
+    pl, al = peak.tolist(), at.tolist()
     for k in candidate.nonzero()[0].tolist():
-        a, b = int(first[k]), int(last[k])
-        _iepf_decide(a, b, float(dx[k]), float(dy[k]), float(peak[k]), int(at[k]) - a, tol,
-                     l_min2, stack, leaves)
+        a = fl[k]
+        _iepf_decide(a, ll[k], dxl[k], dyl[k], pl[k], al[k] - a, tol, l_min2, stack, leaves)
     while stack:
         a, b = stack.pop()
         if b - a + 1 < n_min:
             continue
         px, py = float(xs[a]), float(ys[a])
         ux, uy = float(xs[b]) - px, float(ys[b]) - py
-        c = np.abs((xs[a:b + 1] - px) * uy - (ys[a:b + 1] - py) * ux)
-        m = int(np.argmax(c))
-        _iepf_decide(a, b, ux, uy, float(c[m]), m, tol, l_min2, stack, leaves)
+        if b - a < _SCALAR_PIECE:
+            m, peak_m = _peak_scalar(xs[a:b + 1].tolist(), ys[a:b + 1].tolist(), px, py, ux, uy)
+        else:
+            # |(x - px) uy - (y - py) ux|, operation for operation, in two buffers
+            c = xs[a:b + 1] - px
+            c *= uy
+            t = ys[a:b + 1] - py
+            t *= ux
+            c -= t
+            np.abs(c, out=c)
+            m = int(c.argmax())
+            peak_m = float(c[m])
+        _iepf_decide(a, b, ux, uy, peak_m, m, tol, l_min2, stack, leaves)
     return leaves
+
+
+#: pieces shorter than this many points are split on Python floats: fewer numpy calls
+_SCALAR_PIECE = 24
+
+
+def _peak_scalar(xs: list[float], ys: list[float], px: float, py: float, ux: float,
+                 uy: float) -> tuple[int, float]:
+    """(first index, value) of the largest ``|(x - px) uy - (y - py) ux|``: the same IEEE
+    operations as the array form, so the same bits (for finite points, as wall candidates
+    are: they come from good beams)."""
+    best_m, best = 0, -1.0
+    for m, (x, y) in enumerate(zip(xs, ys, strict=True)):
+        c = abs((x - px) * uy - (y - py) * ux)
+        if c > best:
+            best_m, best = m, c
+    return best_m, best
 
 
 def _iepf_decide(a: int, b: int, dx: float, dy: float, peak: float, m: int, tol: float,
@@ -312,32 +342,44 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     mask = np.zeros(n, dtype=bool)
     n_min, l_min2, tol = params.line_min_beams, params.line_min_length_m ** 2, params.line_tol_m
     straight = locally_straight(points, cl.labels(n), tol, full_turn)
-    st = runs_of(straight, link & straight & np.concatenate([straight[-1:], straight[:-1]]))
+    # (runs_of reads cont only where straight holds, so cont need not repeat it)
+    st = runs_of(straight, link & np.concatenate([straight[-1:], straight[:-1]]))
     long_enough = st.sizes >= n_min
     walls: list[tuple[int, int]] = []
-    if long_enough.any():
+    if np.count_nonzero(long_enough):
         # bounding box, not chord: a run around the robot can end next to where it began
         q = points[st.order]
         box = (np.maximum.reduceat(q, st.starts) - np.minimum.reduceat(q, st.starts))
-        long_enough &= (box * box).sum(axis=1) >= l_min2
-        if long_enough.any():
+        box *= box
+        long_enough &= box[:, 0] + box[:, 1] >= l_min2
+        if np.count_nonzero(long_enough):
             walls = _iepf_leaves(q, st, long_enough, tol, n_min, l_min2)
     if not walls:
         return mask, mask.copy()
-    for a, b in walls:
-        mask[st.order[a:b + 1]] = True
+    ends = np.array(walls)  # (L, 2): first and last index into q of every wall
+    # beams of the walls at once: +1 at the first index of every wall, -1 past its last
+    bins = q.shape[0] + 1
+    cover = (np.bincount(ends[:, 0], minlength=bins)
+             - np.bincount(ends[:, 1] + 1, minlength=bins))
+    mask[st.order[cover.cumsum()[:-1] > 0]] = True
     rest = (good & ~mask).nonzero()[0]
     on_line = mask.copy()
     if rest.size == 0:
         return mask, on_line
-    ends = q[np.array(walls)]  # (L, 2, 2): first and last point of every wall
-    p0 = ends[:, 0]
-    seg = ends[:, 1] - p0
+    p0 = q[ends[:, 0]]
+    seg = q[ends[:, 1]] - p0
     length = np.hypot(seg[:, 0], seg[:, 1])
     d = seg / length[:, None]
     q = points[rest]
     rel = q[:, None, :] - p0[None, :, :]  # (K, L, 2)
-    off = np.abs(rel[..., 0] * d[None, :, 1] - rel[..., 1] * d[None, :, 0])
+    on_any = np.abs(rel[..., 0] * d[None, :, 1] - rel[..., 1] * d[None, :, 0]) <= tol
+    hit = np.logical_or.reduce(on_any, axis=1)
+    on_line[rest[hit]] = True
+    # the rest of the test only for the beams on some wall's line (usually few)
+    lined = hit.nonzero()[0]
+    if lined.size == 0:
+        return mask, on_line
+    q, rel, on_any = q[lined], rel[lined], on_any[lined]
     along = rel[..., 0] * d[None, :, 0] + rel[..., 1] * d[None, :, 1]
     rho = np.hypot(q[:, 0], q[:, 1])[:, None]
     cross = np.abs(q[:, 0, None] * d[None, :, 1] - q[:, 1, None] * d[None, :, 0])  # rho |sin|
@@ -346,10 +388,12 @@ def structure_mask(points: np.ndarray, good: np.ndarray, cl: Runs, link: np.ndar
     step = rho * rho * beam_spacing / np.maximum(cross, 1e-9)
     ext = params.line_min_length_m + 4.0 * step
     near_end = (along >= -ext) & (along <= length[None, :] + ext)
-    on_any = off <= tol
-    mask[rest[(on_any & (near_end | grazing)).any(axis=1)]] = True
-    on_line[rest[on_any.any(axis=1)]] = True
+    mask[rest[lined[np.logical_or.reduce(on_any & (near_end | grazing), axis=1)]]] = True
     return mask, on_line
+
+
+#: from the first / last beam of a run to the beam beyond it
+_OUTWARD = np.array([-1, 1])
 
 
 @dataclass(frozen=True)
@@ -381,11 +425,14 @@ def body_candidates(ranges: np.ndarray, good: np.ndarray, link: np.ndarray,
     n = ranges.shape[0]
     r = np.asarray(ranges, dtype=np.float64)
     free = good & ~structure
-    runs = runs_of(free, link & free & np.concatenate([free[-1:], free[:-1]]))
+    # (runs_of reads cont only where free holds, so cont need not repeat it)
+    runs = runs_of(free, link & np.concatenate([free[-1:], free[:-1]]))
     if len(runs):
         runs = runs.select(~np.logical_and.reduceat(on_line[runs.order], runs.starts))
-    edges = np.stack([runs.first, runs.last], axis=1)  # (C, 2)
-    nb = edges + np.array([-1, 1])
+    edges = np.empty((len(runs), 2), dtype=runs.order.dtype)  # (C, 2)
+    edges[:, 0] = runs.first
+    edges[:, 1] = runs.last
+    nb = edges + _OUTWARD
     outside = (nb < 0) | (nb >= n)
     rn = r[nb % n] if n else np.zeros_like(edges, dtype=np.float64)
     with np.errstate(invalid="ignore"):
