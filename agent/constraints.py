@@ -18,28 +18,15 @@ pairs whose provable upper bound could beat the current max.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
+from agent.npkernels import c_einsum
 from agent.params import VelocityMode
 from agent.scan import MeasurementSet
 
-__all__ = ["c_einsum", "compute_D", "direction_basis", "lift_static", "swept_h"]
+__all__ = ["compute_D", "direction_basis", "lift_static", "swept_h"]
 
 
-def _load_c_einsum() -> Callable[..., np.ndarray]:
-    """The C kernel of ``np.einsum`` (what np.einsum itself calls when not optimizing: the
-    same bits), without the wrapper's argument handling, a few us of every small call."""
-    try:
-        from numpy._core.multiarray import c_einsum as kernel
-    except ImportError:
-        return np.einsum
-    return kernel
-
-
-#: np.einsum without its Python wrapper (agent.perception.tracker has its own copy)
-c_einsum = _load_c_einsum()
 
 
 def direction_basis(directions: np.ndarray) -> np.ndarray:

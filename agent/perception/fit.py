@@ -13,37 +13,18 @@ position stays at the start, on the bearing of the points.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+from agent.npkernels import batched_solve
 
 __all__ = ["DiscFit", "fit_discs", "tangent_radius"]
 
 _DAMPING = 1e-3
 
 
-def _load_batched_solve() -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """The LAPACK kernel behind ``np.linalg.solve`` (same gesv, same bits), called directly.
-
-    The public wrapper spends three times the solve itself on type and shape checks of a
-    handful of 3x3 systems; its singular-matrix error cannot arise here, since every
-    system is positive definite by construction (Levenberg damping on the centre, the
-    prior weight on the radius). Falls back to the public function should numpy move it.
-    """
-    try:
-        from numpy.linalg import _umath_linalg
-        gufunc = _umath_linalg.solve
-    except (ImportError, AttributeError):
-        return np.linalg.solve
-
-    def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return gufunc(a, b, signature="dd->d")
-
-    return solve
-
-
-_solve = _load_batched_solve()
+_solve = batched_solve  # every system is positive definite by construction (below)
 
 
 @dataclass(frozen=True)

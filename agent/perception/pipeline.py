@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.npkernels import c_einsum
 from agent.perception.errors import InvalidPerceptionInputError
 from agent.perception.fit import fit_discs, tangent_radius
 from agent.perception.params import PerceptionParams
@@ -26,7 +27,7 @@ from agent.perception.segment import (
     scan_geometry,
     structure_mask,
 )
-from agent.perception.tracker import Tracker, c_einsum
+from agent.perception.tracker import Tracker
 
 __all__ = ["BeamMotion", "Perception", "TrackSnapshot"]
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy
 
+from agent.npkernels import c_einsum
 from agent.perception.params import PerceptionParams
 
 __all__ = ["TrackTable", "Tracker", "associate", "cv_matrices", "cv_predict", "innovation_costs",
@@ -52,19 +53,6 @@ def _load_linear_sum_assignment() -> Callable[[np.ndarray], tuple[np.ndarray, np
 linear_sum_assignment = _load_linear_sum_assignment()
 
 
-def _load_c_einsum() -> Callable[..., np.ndarray]:
-    """The C kernel of ``np.einsum`` (what np.einsum itself calls when not optimizing: the
-    same bits), without the wrapper's argument handling, a few us of every small call.
-    (agent.constraints has its own copy: importing it from here would be circular.)"""
-    try:
-        from numpy._core.multiarray import c_einsum as kernel
-    except ImportError:
-        return np.einsum
-    return kernel
-
-
-#: np.einsum without its Python wrapper (also used by the pipeline)
-c_einsum = _load_c_einsum()
 
 
 #: cost given to gated-out pairs; any finite cost above every gate works

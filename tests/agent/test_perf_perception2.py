@@ -17,8 +17,7 @@ from agent_test_helpers import ray_cast
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.constraints import c_einsum as constraints_einsum
-from agent.perception.fit import _solve
+from agent.npkernels import batched_solve, c_einsum
 from agent.perception.params import PerceptionParams
 from agent.perception.pipeline import BeamMotion, Perception
 from agent.perception.segment import (
@@ -29,7 +28,6 @@ from agent.perception.segment import (
 from agent.perception.tracker import (
     _RADIUS_ALPHA,
     Tracker,
-    c_einsum,
     innovation_costs,
     kf_update,
     linear_sum_assignment,
@@ -256,7 +254,7 @@ def test_direct_solve_is_numpys(seed: int, n: int) -> None:
     j = rng.normal(0.0, 1.0, (n, 3, rng.integers(1, 40)))
     a = j @ j.transpose(0, 2, 1) + np.diag([1e-3, 1e-3, 1e-2])
     b = rng.normal(0.0, 1.0, (n, 3, 1))
-    assert np.array_equal(_solve(a, b), np.linalg.solve(a, b))
+    assert np.array_equal(batched_solve(a, b), np.linalg.solve(a, b))
 
 
 @settings(max_examples=100, deadline=None)
@@ -266,11 +264,9 @@ def test_direct_einsum_is_numpys(seed: int, k: int) -> None:
     u = rng.normal(0.0, 1.0, (k, 2))
     p = rng.normal(0.0, 1.0, (k, 2, 2))
     basis, lifted = rng.normal(0.0, 1.0, (k + 1, 3)), rng.normal(0.0, 1.0, (3, 2 * k + 1))
-    for kernel in (c_einsum, constraints_einsum):
-        assert np.array_equal(kernel("ci,cij,cj->c", u, p, u),
-                              np.einsum("ci,cij,cj->c", u, p, u))
-        assert np.array_equal(kernel("nk,km->nm", basis, lifted),
-                              np.einsum("nk,km->nm", basis, lifted))
+    assert np.array_equal(c_einsum("ci,cij,cj->c", u, p, u), np.einsum("ci,cij,cj->c", u, p, u))
+    assert np.array_equal(c_einsum("nk,km->nm", basis, lifted),
+                          np.einsum("nk,km->nm", basis, lifted))
 
 
 @settings(max_examples=40, deadline=None)
