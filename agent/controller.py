@@ -44,6 +44,12 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return w
 
 
+def _wrap_scalar(a: float) -> float:
+    """:func:`wrap_angle` of one float, bit for bit (Python's float % is numpy's np.mod:
+    fmod, then the divisor's sign), without numpy's per-call overhead."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
+
+
 def choose_reverse(pose: np.ndarray, waypoint: np.ndarray, forward_only: bool) -> bool:
     """Forward/reverse latch at adoption: reverse iff ``cos(psi0) >= 0`` and reversing is allowed.
 
@@ -148,7 +154,7 @@ def make_controller(
         dx = float(pose[0]) - float(waypoint[0])
         dy = float(pose[1]) - float(waypoint[1])
         r = math.hypot(dx, dy)
-        psi = float(wrap_angle(float(pose[2]) - math.atan2(dy, dx)))
+        psi = _wrap_scalar(float(pose[2]) - math.atan2(dy, dx))
         sgn_psi = 1.0 if psi >= 0.0 else -1.0
         cos_psi = math.cos(psi)
         if forward_only:

@@ -9,6 +9,7 @@ scipy.optimize (that is its point: start-up time).
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -18,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.constraints import _segment_table, _swept_pairs, direction_basis, swept_h
+from agent.controller import _wrap_scalar, wrap_angle
 from agent.perception.fit import _DAMPING, DiscFit, fit_discs
 from agent.perception.tracker import innovation_costs, kf_update, linear_sum_assignment
 from agent.scan import ScanInput
@@ -219,3 +221,11 @@ def test_tracker_import_does_not_load_scipy_optimize() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=60)
     assert out.stdout.strip() == "False"
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.one_of(st.floats(-1e6, 1e6, allow_nan=False),
+                 st.sampled_from([0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi,
+                                  3 * math.pi, 1e-300, -1e-300, 7.0 * math.pi / 2])))
+def test_scalar_wrap_is_the_array_wrap_bit_for_bit(a: float) -> None:
+    assert np.array([_wrap_scalar(a)]).tobytes() == np.asarray(wrap_angle(a)).reshape(1).tobytes()
