@@ -119,12 +119,16 @@ class F32Array:
                 "too_long", "array has {n} elements, at most {max_len} allowed",
                 {"n": arr.shape[0], "max_len": self.max_len})
         if not (arr.dtype == WIRE_FLOAT32 and arr.flags.c_contiguous and _immutable_buffer(arr)):
-            with np.errstate(over="ignore"):  # float64 beyond float32 range becomes +-inf
-                data = arr.astype(WIRE_FLOAT32, copy=False).tobytes()
+            if arr.dtype == WIRE_FLOAT32:
+                data = arr.tobytes()
+            else:
+                with np.errstate(over="ignore"):  # float64 beyond float32 range becomes +-inf
+                    data = arr.astype(WIRE_FLOAT32, copy=False).tobytes()
             arr = np.frombuffer(data, dtype=WIRE_FLOAT32)
-        if self.finite and not np.isfinite(arr).all():
+        # count_nonzero rather than .all()/.any(): every scan and plan passes here
+        if self.finite and np.count_nonzero(np.isfinite(arr)) != arr.shape[0]:
             raise PydanticCustomError("array_finite", "array values must be finite")
-        if self.nonneg and (arr < 0).any():
+        if self.nonneg and np.count_nonzero(arr < 0):
             raise PydanticCustomError("array_nonneg", "array values must be >= 0")
         return arr
 
