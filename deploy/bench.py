@@ -23,6 +23,7 @@ BENCHES: dict[str, str] = {
     "soak": "deploy.bench_soak",
     "faults": "deploy.bench_faults",
     "pi": "deploy.bench_pi",
+    "floor": "deploy.bench_floor",
 }
 
 
