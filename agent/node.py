@@ -168,10 +168,10 @@ def _dispatch(runtime: AgentRuntime, name: str, msg: Message, cmd_pub, plan_pub)
         if plan is not None:
             plan_pub.put(plan)
     elif name == "pose" and isinstance(msg, Pose2D):
-        cmd, plan = runtime.on_pose(msg)
+        cmd, plan = runtime.on_pose_deferred(msg)
         cmd_pub.put(cmd)  # the command first: building the PlanInfo is not on its path
         if plan is not None:
-            plan_pub.put(plan)
+            plan_pub.put(plan())
     elif name == "goal" and isinstance(msg, Goal):
         runtime.on_goal(msg)
     elif name in ("estop", "estop_all") and isinstance(msg, EStop):

@@ -24,6 +24,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -46,7 +47,10 @@ from .policy import make_navigator
 from .pose_buffer import PoseBuffer
 from .scan import ScanInput
 
-__all__ = ["MAX_SCAN_LEAD_S", "AgentRuntime", "RuntimeStats"]
+__all__ = ["MAX_SCAN_LEAD_S", "AgentRuntime", "PendingPlan", "RuntimeStats"]
+
+#: a plan's PlanInfo, built when called (each once, before the next plan is made)
+PendingPlan = Callable[[], PlanInfo]
 
 #: s: a scan stamped further ahead of the newest pose than this is refused (a pose dropout
 #: in the lab lasts well under it; a bad clock does not)
@@ -55,6 +59,10 @@ MAX_SCAN_LEAD_S = 2.0
 
 def _in_world(x: float, y: float) -> bool:
     return abs(x) <= WORLD_LIMIT_M and abs(y) <= WORLD_LIMIT_M
+
+
+def _built(plan: PendingPlan | None) -> PlanInfo | None:
+    return None if plan is None else plan()
 
 
 def _percentile(values: deque[float], q: float) -> float:
@@ -158,10 +166,16 @@ class AgentRuntime:
             self._last_scan_stamp = msg.stamp
         self._pending_scan = (msg, self._clock())
         self._last_input_wall = self._pending_scan[1]
-        return self._try_plan()
+        return _built(self._try_plan())
 
     def on_pose(self, msg: Pose2D) -> tuple[Twist2D, PlanInfo | None]:
         """Control against the adopted waypoint; also completes a scan waiting for this pose."""
+        cmd, plan = self.on_pose_deferred(msg)
+        return cmd, _built(plan)
+
+    def on_pose_deferred(self, msg: Pose2D) -> tuple[Twist2D, PendingPlan | None]:
+        """:meth:`on_pose`, with the PlanInfo of a plan made now built when called: the
+        command can be published first (building a 361-direction PlanInfo takes ~25 us)."""
         self._last_input_wall = self._clock()
         if not _in_world(msg.x, msg.y):
             self.rejected["pose/out_of_range"] += 1
@@ -222,7 +236,7 @@ class AgentRuntime:
         return self._command(self.poses.newest_stamp or 0.0, 0.0, 0.0, answers=False)
 
     # -- planning -------------------------------------------------------------------
-    def _drop_pending_scan(self, glitch_stamp: float) -> PlanInfo | None:
+    def _drop_pending_scan(self, glitch_stamp: float) -> PendingPlan | None:
         """A scan waiting for the pose that just came as a glitch is answered holding: the
         robot's place at that instant is unknown (lockstep can rely on one answer per scan
         once a pose at or after its stamp was delivered)."""
@@ -230,15 +244,15 @@ class AgentRuntime:
             return None
         return self._no_pose_answer(self._pending_scan[0].stamp)
 
-    def _no_pose_answer(self, stamp: float) -> PlanInfo | None:
+    def _no_pose_answer(self, stamp: float) -> PendingPlan | None:
         self._pending_scan = None
         self.rejected["scan/no_pose_at_stamp"] += 1
         self.navigator.hold()
         self._state = "holding"
         newest = self.poses.newest()
-        return None if newest is None else self._holding_info(stamp, newest)
+        return None if newest is None else partial(self._holding_info, stamp, newest)
 
-    def _try_plan(self) -> PlanInfo | None:
+    def _try_plan(self) -> PendingPlan | None:
         if self._pending_scan is None:
             return None
         scan, arrived_wall = self._pending_scan
@@ -257,7 +271,7 @@ class AgentRuntime:
             return self._no_pose_answer(scan.stamp)
         return self._plan(scan, pose, arrived_wall)
 
-    def _plan(self, scan: LaserScan, pose: np.ndarray, arrived_wall: float) -> PlanInfo:
+    def _plan(self, scan: LaserScan, pose: np.ndarray, arrived_wall: float) -> PendingPlan:
         """Every consumed scan is answered with a PlanInfo (lockstep waits for it)."""
         started = self._clock()
         ranges = np.asarray(scan.ranges, dtype=np.float64)
@@ -274,16 +288,16 @@ class AgentRuntime:
                                    bodies=motion.track_id >= 0)
             self._n_moving = int(np.count_nonzero(motion.moving))
         if self.goal is None or self.estopped:
-            return self._holding_info(scan.stamp, pose)
+            return partial(self._holding_info, scan.stamp, pose)
         try:
             result = self.navigator.on_scan(scan_input, pose, scan.stamp)
         except InvalidScanError:
             self.rejected["scan/invalid_scan"] += 1
             self._state = "holding"
-            return self._holding_info(scan.stamp, pose)
+            return partial(self._holding_info, scan.stamp, pose)
         finished = self._clock()
         if result is None:
-            return self._holding_info(scan.stamp, pose)
+            return partial(self._holding_info, scan.stamp, pose)
         compute_ms = (finished - started) * 1e3
         self.stats.plans += 1
         self.stats.compute_ms.append(compute_ms)
@@ -292,7 +306,10 @@ class AgentRuntime:
         self._plan_stamp = scan.stamp
         self._plan_wall = arrived_wall
         self._state = "holding" if result.status == "holding" else "navigating"
-        return self._plan_info(scan.stamp, pose, result, compute_ms)
+        waypoint = self.navigator.waypoint_world
+        return partial(self._plan_info, scan.stamp, pose, result, compute_ms,
+                       None if waypoint is None else (float(waypoint[0]), float(waypoint[1])),
+                       self._n_moving)
 
     def _holding_info(self, stamp: float, pose: np.ndarray) -> PlanInfo:
         self._seq += 1
@@ -304,17 +321,16 @@ class AgentRuntime:
             compute_ms=0.0,
         )
 
-    def _plan_info(self, stamp: float, pose: np.ndarray, result: PlanResult,
-                   compute_ms: float) -> PlanInfo:
-        waypoint = self.navigator.waypoint_world
-        wx, wy = (float(pose[0]), float(pose[1])) if waypoint is None else map(float, waypoint)
+    def _plan_info(self, stamp: float, pose: np.ndarray, result: PlanResult, compute_ms: float,
+                   waypoint: tuple[float, float] | None, n_moving: int) -> PlanInfo:
+        wx, wy = (float(pose[0]), float(pose[1])) if waypoint is None else waypoint
         self._seq += 1
         return PlanInfo(
             stamp=stamp, seq=self._seq, pose_x=float(pose[0]), pose_y=float(pose[1]),
             pose_yaw=float(pose[2]), waypoint_x=wx, waypoint_y=wy,
             radius=float(result.radius), mode=result.mode, status=result.status,
             directions=result.directions.astype(np.float32),
-            D=result.D.astype(np.float32), compute_ms=compute_ms, n_moving=self._n_moving,
+            D=result.D.astype(np.float32), compute_ms=compute_ms, n_moving=n_moving,
         )
 
     # -- control --------------------------------------------------------------------

@@ -238,3 +238,31 @@ def test_a_latched_goal_delivered_again_changes_nothing(rt):
         rt.navigator.waypoint_world, before)
     cmd, _ = rt.on_pose(pose(0.01))
     assert moving(cmd)
+
+
+def test_deferred_plan_info_is_the_one_on_pose_would_have_built():
+    """The agent publishes the command before it builds the PlanInfo: the same command and
+    the same PlanInfo (seq, waypoint, arrays) as building it inside on_pose, plan by plan."""
+    eager = AgentRuntime("r1", NavigatorParams(), FakeClock(), goal=(2.0, 0.5))
+    lazy = AgentRuntime("r1", NavigatorParams(), FakeClock(), goal=(2.0, 0.5))
+    rng = np.random.default_rng(3)
+    built = 0
+    for k in range(60):
+        stamp = round(0.01 * k, 6)
+        if k % 20 == 0:
+            ranges = rng.uniform(0.5, 6.0, BEAMS)
+            assert eager.on_scan(scan(stamp, ranges)) is None  # waits for its pose
+            assert lazy.on_scan(scan(stamp, ranges)) is None
+        p = pose(stamp, x=0.002 * k, yaw=0.1)
+        cmd_e, info_e = eager.on_pose(p)
+        cmd_l, pending = lazy.on_pose_deferred(p)
+        assert cmd_e == cmd_l
+        assert (info_e is None) == (pending is None)
+        if pending is not None:
+            info_l = pending()
+            built += 1
+            assert info_l.model_dump(exclude={"directions", "D"}) == info_e.model_dump(
+                exclude={"directions", "D"})
+            assert info_l.directions.tobytes() == info_e.directions.tobytes()
+            assert info_l.D.tobytes() == info_e.D.tobytes()
+    assert built == 3
