@@ -93,7 +93,15 @@ class ContractMonitor:
         self._n_unchecked = 0
         self._n_checked = 0
         self._adopt_offset = 0.0
+        # violations still open (their plan is checked) or among the first MAX_LISTED_EVENTS;
+        # the others live on only in the counts, so a long jammed run does not grow
         self._records: dict[tuple[int, str, str | None], ContractEvent] = {}
+        self._listed: set[tuple[int, str, str | None]] = set()
+        self._keys_of: dict[int, list[tuple[int, str, str | None]]] = {}  # plan number ->
+        self._n_events = 0
+        self._by_kind: dict[str, int] = dict.fromkeys(KINDS, 0)
+        self._by_status: dict[str, int] = {}
+        self._worst: ContractEvent | None = None
         # per-slot arrays (capacity grows by doubling); free slots are inert:
         # in = -inf (no body can be inside), bound = +inf (no position is outside)
         self._slots: list[PlanRecord | None] = []
@@ -236,20 +244,23 @@ class ContractMonitor:
 
     @property
     def events(self) -> list[ContractEvent]:
-        """Every violation so far, in the order they started."""
+        """The violations kept, in the order they started: the first MAX_LISTED_EVENTS and
+        those of plans still checked (all of them until that many were seen)."""
         return list(self._records.values())
+
+    @property
+    def n_events(self) -> int:
+        """Every violation so far, kept or not."""
+        return self._n_events
 
     def summary(self) -> dict:
         """The ``contract`` part of metrics.json (plain JSON types, finite floats)."""
-        events = self.events
-        by_status: dict[str, int] = {}
-        for e in events:
-            by_status[e.status] = by_status.get(e.status, 0) + 1
-        worst = max(events, key=lambda e: e.depth_m, default=None)
+        listed = [e for k, e in self._records.items() if k in self._listed]
+        worst = self._worst
         return {
-            "contract_violations": len(events),
-            "by_kind": {kind: sum(e.kind == kind for e in events) for kind in KINDS},
-            "by_status": by_status,
+            "contract_violations": self._n_events,
+            "by_kind": dict(self._by_kind),
+            "by_status": dict(self._by_status),
             "worst_m": worst.depth_m if worst is not None else 0.0,
             "worst": event_dict(worst) if worst is not None else None,
             "plans_checked": self._n_checked,
@@ -258,7 +269,7 @@ class ContractMonitor:
             "adopt_offset_max_m": self._adopt_offset,
             "horizon_s": self.horizon_s,
             "tolerance_m": self.tolerance_m,
-            "events": [event_dict(e) for e in events[:MAX_LISTED_EVENTS]],
+            "events": [event_dict(e) for e in listed],
         }
 
     # ------------------------------------------------------------------ internals
@@ -357,6 +368,9 @@ class ContractMonitor:
         """Free a plan's slot once neither of its windows is open."""
         if plan.slot < 0 or plan.self_open or plan.body_open:
             return
+        for key in self._keys_of.pop(plan.number, ()):
+            if key not in self._listed:
+                del self._records[key]  # closed: counted, no longer kept
         s = plan.slot
         self._slots[s] = None
         self._in[s], self._end[s] = -np.inf, np.inf
@@ -383,8 +397,19 @@ class ContractMonitor:
         key = (plan.number, kind, other)
         old = self._records.get(key)
         if old is None:
-            self._records[key] = ContractEvent(
+            event = self._records[key] = ContractEvent(
                 plan.robot_id, kind, other, depth, t, depth, t, plan.seq, plan.stamp,
                 plan.t_adopt, plan.mode, plan.status, plan.w, plan.radius)
+            self._n_events += 1
+            self._by_kind[kind] += 1
+            self._by_status[plan.status] = self._by_status.get(plan.status, 0) + 1
+            if len(self._listed) < MAX_LISTED_EVENTS:
+                self._listed.add(key)
+            self._keys_of.setdefault(plan.number, []).append(key)
         elif depth > old.depth_m:
-            self._records[key] = replace(old, depth_m=depth, t_worst=t)
+            event = self._records[key] = replace(old, depth_m=depth, t_worst=t)
+        else:
+            return
+        worst = self._worst
+        if worst is None or event.depth_m > worst.depth_m:
+            self._worst = event

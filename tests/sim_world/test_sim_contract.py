@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from agent.controller import choose_reverse, make_controller
 from schemas.messages import PlanInfo
-from sim_world.contract import KINDS, ContractMonitor
+from sim_world.contract import KINDS, MAX_LISTED_EVENTS, ContractMonitor
 from sim_world.errors import InvalidInputError, WorldConfigError
 from sim_world.geometry import StaticMap, disc_clearance_to_map, make_static_map
 from sim_world.physics import unicycle_step
@@ -322,19 +322,24 @@ def test_a_long_run_keeps_one_event_per_plan_kind_and_body() -> None:
         x2 += 0.2 * dt
         _step(m, t, {"r1": (0.0, 0.0, 0.1), "h1": (0.9, 0.0, 0.2), "r2": (x2, 0.0, 0.1)})
         assert m.n_open_plans <= 6
-    by = {(e.robot_id, e.kind, e.other_id): 0 for e in m.events}
+        # only the first MAX_LISTED_EVENTS and the open plans' violations are kept
+        assert len(m.events) <= MAX_LISTED_EVENTS + 2 * m.n_open_plans
     keys = [(e.robot_id, e.plan_seq, e.kind, e.other_id) for e in m.events]
     assert len(keys) == len(set(keys))
-    for e in m.events:
-        by[(e.robot_id, e.kind, e.other_id)] += 1
-    assert by == {("r1", "body_entered", "h1"): plans, ("r2", "left_set", None): plans}
     for e in m.events:
         if e.kind == "body_entered":  # 0.5 + 0.1 - (0.4 - 0.2), all along
             assert e.depth_m == pytest.approx(0.4) and e.first_depth_m == pytest.approx(0.4)
         else:  # adopted 2 mm out, then 9 more steps at 2 mm before the next plan
             assert e.depth_m == pytest.approx(0.018, abs=1e-9)
-    assert m.summary()["by_kind"] == {"left_set": plans, "body_entered": plans,
-                                      "static_overlap": 0, "moved_while_holding": 0}
+    summary = m.summary()
+    # every violation is counted, one per plan, kind and body
+    assert m.n_events == summary["contract_violations"] == 2 * plans
+    assert summary["by_kind"] == {"left_set": plans, "body_entered": plans,
+                                  "static_overlap": 0, "moved_while_holding": 0}
+    listed = summary["events"]
+    assert len(listed) == MAX_LISTED_EVENTS
+    assert [e["t_first"] for e in listed] == sorted(e["t_first"] for e in listed)
+    assert listed[0]["t_first"] == 0.0 and summary["worst_m"] == pytest.approx(0.4)
 
 
 # ------------------------------------------------------------------ against a plain loop
