@@ -105,7 +105,7 @@ def new_contacts(
     # come per robot, the map first, then the bodies in index order
     found = [(row, -1) for row in np.flatnonzero(hit_static).tolist()]
     pair_rows, pair_cols = np.nonzero(touching)
-    found.extend(zip(pair_rows.tolist(), pair_cols.tolist()))
+    found.extend(zip(pair_rows.tolist(), pair_cols.tolist(), strict=True))
     found.sort()
     now: set[tuple[str, str]] = set()
     new: list[CollisionEvent] = []

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from schemas.bus import Bus, Inbox, RateLimitedLog, Received, open_bus
+from schemas.bus import Bus, Inbox, open_bus
 from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
 from schemas.keys import KeySpace
 from schemas.messages import (
@@ -49,7 +49,7 @@ from schemas.messages import (
 from schemas.scenario import Scenario, ScenarioError, load_scenario
 
 from .build import lidar_spec, world_from_scenario
-from .errors import SimError, UnknownBodyError
+from .commands import CommandGate
 from .inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
 from .ledger import AnswerLedger
 from .metrics import is_planner_call, planner_compute
@@ -63,9 +63,6 @@ _log = logging.getLogger("insetnav.sim")
 
 #: period (s, wall clock) of the ProcessStatus on NS/sim/status
 STATUS_PERIOD_S = 1.0
-#: a command beyond this multiple of a body's v_max or w_max is garbage, not a request to
-#: go flat out: it is dropped (counted as ``out_of_range``) instead of clipped to the limit
-ABSURD_COMMAND_FACTOR = 10.0
 
 
 class SimNode:
@@ -82,10 +79,6 @@ class SimNode:
         self.inbox = Inbox()
         self.live = Liveness(self.keys, self.inbox)
         self.robot_ids = [r.id for r in scenario.robots]
-        self.estopped = False
-        self.robot_estops: set[str] = set()
-        self.rejected: Counter[str] = Counter()  # our own reasons; decoding's are in the inbox
-        self._reject_log = RateLimitedLog(_log)
         self._started_wall = time.monotonic()
         self._next_status = self._started_wall
         spec = lidar_spec(scenario)
@@ -122,102 +115,22 @@ class SimNode:
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._state_due = False
         self._frame_number = 0
-        self._last_answer: dict[str, float | None] = {}
+        self.gate = CommandGate(world, self.keys, self.people, lockstep, self._on_plan)
 
     # -- inputs -----------------------------------------------------------------------
-    def _apply(self, items: list[Received], answers_for: float | None) -> set[str]:
-        """Apply commands; return the robots whose command answers ``answers_for``."""
-        answered: set[str] = set()
-        for item in items:
-            msg = item.msg
-            if msg is None:
-                continue
-            if isinstance(msg, EStop):
-                self._on_estop(item, msg)
-                continue
-            if isinstance(msg, PlanInfo):
-                self._on_plan(item.key, msg)
-                continue
-            if not isinstance(msg, Twist2D):
-                continue
-            robot = item.name == "cmd_vel"
-            body_id = self.keys.robot_id_of(item.key) if robot else item.key.rsplit("/", 2)[-2]
-            if body_id is None:
-                continue
-            if not robot and body_id not in self.people.joined:
-                self._reject(f"{item.name}/not_joined", item.key)  # not (or no longer) here
-                continue
-            if robot:
-                self._last_answer[body_id] = msg.answers_stamp
-            if self.lockstep and robot and msg.answers_stamp != answers_for:
-                continue  # only answers to this step's pose count in lockstep
-            stopped = robot and (self.estopped or body_id in self.robot_estops)
-            v, omega = (0.0, 0.0) if stopped else (msg.v, msg.omega)
-            problem = self._command_problem(body_id, robot, msg)
-            if problem is not None:
-                self._reject(f"{item.name}/{problem}", item.key)
-                continue
-            try:
-                self.world.set_command(body_id, v, omega)
-            except SimError:
-                self._reject(f"{item.name}/refused_by_world", item.key)
-                continue
-            if item.name == "cmd_vel":
-                answered.add(body_id)
-        return answered
-
-    def _command_problem(self, body_id: str, robot: bool, msg: Twist2D) -> str | None:
-        """Why a decoded command must not drive ``body_id`` (None: it may)."""
-        try:
-            spec = self.world.spec(body_id)
-        except UnknownBodyError:
-            return "unknown_body"
-        if robot and spec.kind != "robot":
-            return "not_a_robot"
-        if (abs(msg.v) > ABSURD_COMMAND_FACTOR * spec.v_max
-                or abs(msg.omega) > ABSURD_COMMAND_FACTOR * spec.w_max):
-            return "out_of_range"
-        return None
-
-    def _reject(self, reason: str, key: str) -> None:
-        self.rejected[reason] += 1
-        self._reject_log.warning(reason, f"rejected a command on {key}: {reason} "
-                                         f"({self.rejected[reason]} so far)")
-
-    @property
-    def rejected_commands(self) -> int:
-        """Every command dropped after decoding, by the node or by the world."""
-        return sum(self.rejected.values()) + self.world.rejected_commands
-
     def publish_status(self) -> None:
         """The 1 Hz ProcessStatus: inputs received, rejected by reason, what went out."""
         now = time.monotonic()
         if now < self._next_status:
             return
         self._next_status = now + STATUS_PERIOD_S
-        rejected = self.inbox.rejected + self.rejected
+        rejected = self.inbox.rejected + self.gate.rejected
         if self.world.rejected_commands:
             rejected["cmd_vel/ignored_by_world"] = self.world.rejected_commands
         self.out.status_pub.put(ProcessStatus(
             stamp=self.world.t, process="sim", uptime_s=now - self._started_wall,
             received=dict(self.inbox.received), rejected=dict(rejected),
             published={"mocap_frame": self._frame_number, "step": self.world.step_index}))
-
-    def _on_estop(self, item: Received, msg: EStop) -> None:
-        """Latch an e-stop; engaging one stops the robots it covers now, not at the timeout."""
-        if item.name == "estop":
-            self.estopped = msg.engaged
-            covered = [r for r in self.world.ids if self.world.spec(r).kind == "robot"]
-        else:
-            rid = self.keys.robot_id_of(item.key)
-            if rid is None:
-                return
-            (self.robot_estops.add if msg.engaged else self.robot_estops.discard)(rid)
-            covered = [rid] if rid in self.world.ids else []
-        if msg.engaged:
-            _log.warning("e-stop engaged for %s: %s", covered, msg.reason)
-            for rid in covered:
-                self.world.set_command(rid, 0.0, 0.0)
 
     def _on_plan(self, key: str, msg: PlanInfo) -> None:
         rid = self.keys.robot_id_of(key)
@@ -246,12 +159,12 @@ class SimNode:
                 return
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                last = {rid: self._last_answer.get(rid) for rid in sorted(pending)}
+                last = {rid: self.gate.last_answer.get(rid) for rid in sorted(pending)}
                 _log.warning("lockstep: no cmd_vel answer for t=%.3f from %s (last answers %s)",
                              stamp, sorted(pending), last)
                 return
             self.inbox.wait(remaining, at_least=len(pending))  # one wake-up, not one each
-            pending -= self._apply(self.inbox.drain(), stamp)
+            pending -= self.gate.apply(self.inbox.drain(), stamp)
 
     def _await_plans(self, stop: threading.Event) -> None:
         """Lockstep: wait for every plan the delivered scans and poses make certain."""
@@ -275,7 +188,7 @@ class SimNode:
                     self.ledger.forget(rid)
                 return
             self.inbox.wait(remaining, at_least=len(owed))
-            self._apply(self.inbox.drain(), None)
+            self.gate.apply(self.inbox.drain(), None)
 
     # -- outputs ----------------------------------------------------------------------
     def _capture_frame(self) -> None:
@@ -371,7 +284,7 @@ class SimNode:
                 return
             self.inbox.wait(0.05)
             self.people.sync()
-            self._apply(self.inbox.drain(), None)
+            self.gate.apply(self.inbox.drain(), None)
         missing = sorted(wanted - self.live.snapshot())
         if missing:
             _log.warning("starting without agents for %s", missing)
@@ -404,7 +317,7 @@ class SimNode:
             self._capture_scans(world.due_scans())
             for item in self._released():
                 self.out.delivery(item)
-            self._apply(self.inbox.drain(), None)
+            self.gate.apply(self.inbox.drain(), None)
         if self._state_due:
             self._publish_state()
         t1 = clock()
@@ -439,14 +352,14 @@ class SimNode:
             if lag <= 0:
                 return
             if self.inbox.wait(lag):
-                self._apply(self.inbox.drain(), None)
+                self.gate.apply(self.inbox.drain(), None)
 
     def finish(self, reason: str) -> dict:
         self._publish_state()
         self.out.event_pub.put(SimEvent(stamp=self.world.t, a="world", detail=reason,
                                         kind="finished" if reason == "finished" else "timeout"))
         metrics = self.world.report(planner=planner_compute(self._compute_ms),
-                                    messages={"rejected": self.rejected_commands})
+                                    messages={"rejected": self.gate.rejected_commands})
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "world_metrics.json").write_text(json.dumps(metrics, indent=2))
