@@ -131,31 +131,25 @@ def pairwise_clearance(positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
         raise InvalidInputError(
             f"positions (K, 2) and radii (K,) expected, got {p.shape}, {r.shape}"
         )
-    dx = p[:, None, 0] - p[None, :, 0]
-    dy = p[:, None, 1] - p[None, :, 1]
-    # sqrt of squares, not hypot (several times faster); squares keep it exactly symmetric
-    dx *= dx
-    dy *= dy
-    dx += dy
-    out = np.sqrt(dx, out=dx)
-    out -= r[:, None] + r[None, :]  # grouped so that out is exactly symmetric
-    np.fill_diagonal(out, np.inf)
-    return out
+    sums = r[:, None] + r[None, :]  # grouped so that the result is exactly symmetric
+    np.fill_diagonal(sums, -np.inf)  # x - (-inf) = +inf on the diagonal
+    return pair_clearance_rows(p, p, sums)
 
 
 def pair_clearance_rows(rows: np.ndarray, p: np.ndarray, sums: np.ndarray) -> np.ndarray:
     """:func:`pairwise_clearance` restricted to some rows, with the radius sums given.
 
-    rows (J, 2), p (K, 2) m; sums (J, K) m (-inf on a row's own column). Elementwise the same
-    operations as :func:`pairwise_clearance`, so every entry is bit for bit its entry.
+    rows (J, 2), p (K, 2) m; sums (J, K) m (-inf on a row's own column, where the result is
+    +inf). :func:`pairwise_clearance` is this for every row, so entries agree bit for bit.
     """
     dx = rows[:, None, 0] - p[None, :, 0]
     dy = rows[:, None, 1] - p[None, :, 1]
+    # sqrt of squares, not hypot (several times faster); squares keep it exactly symmetric
     dx *= dx
     dy *= dy
     dx += dy
     out = np.sqrt(dx, out=dx)
-    out -= sums  # x - (-inf) = +inf, as fill_diagonal(inf) after subtracting the radii
+    out -= sums  # x - (-inf) = +inf: a body is never its own neighbour
     return out
 
 

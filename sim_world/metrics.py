@@ -274,11 +274,12 @@ class MetricsAccumulator:
             z0 = z.copy()
             slack = _BOUND_SLACK * (1.0 + float(np.abs(z0).max()) + lay.radius_span)
             if np.count_nonzero(np.isinf(floor)):
-                # a robot with nothing to measure yet: inf - inf, NaN, never skipped
+                # a robot with nothing to measure yet: inf - inf, NaN, never skipped (an
+                # errstate only then: entering one costs more than setting the bounds)
                 with np.errstate(invalid="ignore"):
-                    self._set_bounds(lay, smap, z0, pair, pmin, static, floor, slack)
+                    self._set_bounds(lay, smap, z0, pmin, static, floor, slack)
             else:
-                self._set_bounds(lay, smap, z0, pair, pmin, static, floor, slack)
+                self._set_bounds(lay, smap, z0, pmin, static, floor, slack)
         # a pair that is not in contact now (separated or gone) may collide anew later
         self._active, new = new_contacts(t, ids, lay.body_idx, lay.tracked, lay.keep, pair,
                                          static, v, self._active)
@@ -286,15 +287,13 @@ class MetricsAccumulator:
         return new
 
     def _set_bounds(self, lay: _Layout, smap: StaticMap, z0: np.ndarray,
-                    pair: np.ndarray | None, pmin: np.ndarray | None,
-                    static: np.ndarray | None, floor: np.ndarray, slack: float) -> None:
-        if pair is not None:
-            lim = pmin - floor - slack
-            self._pair_bound = _Bound(lay, smap, z0, lim, np.count_nonzero(lim > 0.0) == lim.size)
+                    pmin: np.ndarray | None, static: np.ndarray | None, floor: np.ndarray,
+                    slack: float) -> None:
+        """New bounds at z0 for the clearance kinds just computed (None: not computed)."""
+        if pmin is not None:
+            self._pair_bound = _new_bound(lay, smap, z0, pmin, floor, slack)
         if static is not None:
-            lim = static - floor - slack
-            self._static_bound = _Bound(lay, smap, z0, lim,
-                                        np.count_nonzero(lim > 0.0) == lim.size)
+            self._static_bound = _new_bound(lay, smap, z0, static, floor, slack)
 
     def _advance_paths(self, t: float, rows: _Index, pos: np.ndarray) -> None:
         """Path length, curvature samples and arrival of the robots in ``rows`` (J,) at pos."""
@@ -395,6 +394,13 @@ def _new_layout(key: tuple[tuple[str, ...], tuple[str, ...]], track_rows: dict[s
     return _Layout(key, _as_slice(body), _as_slice(rows[body]), tracked, body.size, body,
                    radii, radii[body], sums, keep,
                    2.0 * float(radii.max()) if radii.size else 0.0)
+
+
+def _new_bound(lay: _Layout, smap: StaticMap, z0: np.ndarray, clearance: np.ndarray,
+               floor: np.ndarray, slack: float) -> _Bound:
+    """The bound of one clearance kind just computed exactly (J,) at positions z0."""
+    lim = clearance - floor - slack
+    return _Bound(lay, smap, z0, lim, np.count_nonzero(lim > 0.0) == lim.size)
 
 
 def _checked_goal(goal: tuple[float, float] | None, tolerance: float) -> np.ndarray:
