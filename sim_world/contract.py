@@ -97,7 +97,8 @@ class ContractMonitor:
         # the others live on only in the counts, so a long jammed run does not grow
         self._records: dict[tuple[int, str, str | None], ContractEvent] = {}
         self._listed: set[tuple[int, str, str | None]] = set()
-        self._keys_of: dict[int, list[tuple[int, str, str | None]]] = {}  # plan number ->
+        #: plan number -> the keys of its violations (dropped when the plan is released)
+        self._keys_of: dict[int, list[tuple[int, str, str | None]]] = {}
         self._n_events = 0
         self._by_kind: dict[str, int] = dict.fromkeys(KINDS, 0)
         self._by_status: dict[str, int] = {}
