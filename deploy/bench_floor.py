@@ -44,27 +44,47 @@ __all__ = ["add_arguments", "run"]
 
 _HZ = 100.0
 _SETTLE_S = 4.0  # the child's start-up, subscriptions and liveliness settle first
+_WARMUP_S = 30.0  # s a loaded machine may take before the first answer comes back
+_DRAIN_S = 5.0  # s the last answers may take to arrive after the window
 
 
 def _cpu_per_message(pid: int, session: zenoh.Session, key: str,
                      payload_of: Callable[[int], bytes], seconds: float,
                      answer_key: str) -> dict[str, float]:
-    """Publish at 100 Hz on ``key`` for ``seconds``; CPU of ``pid`` per message (us)."""
+    """Publish at 100 Hz on ``key`` for ``seconds``; CPU of ``pid`` per message (us).
+
+    The window opens only once the path is up both ways (a warm-up message answered), so
+    a slow start-up on a loaded machine is not counted as lost answers, and it closes once
+    every answer is in or :data:`_DRAIN_S` has passed."""
     got = [0]
     sub = session.declare_subscriber(answer_key, lambda _s: got.__setitem__(0, got[0] + 1))
     pub = session.declare_publisher(key, express=True)
-    time.sleep(0.5)
-    before = proc_sample(pid)
-    start = time.monotonic()
-    n = 0
-    while time.monotonic() - start < seconds:
-        pub.put(payload_of(n))
-        n += 1
-        time.sleep(max(0.0, start + n / _HZ - time.monotonic()))
-    time.sleep(0.5)
-    after = proc_sample(pid)
-    sub.undeclare()
-    pub.undeclare()
+    try:
+        deadline = time.monotonic() + _WARMUP_S
+        n = 0
+        while got[0] == 0:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no answer on {answer_key} within {_WARMUP_S} s")
+            pub.put(payload_of(n))
+            n += 1
+            time.sleep(1.0 / _HZ)
+        time.sleep(0.2)  # the warm-up's last answers land before the count starts
+        warm = n
+        before = proc_sample(pid)
+        got[0] = 0
+        start = time.monotonic()
+        n = 0
+        while time.monotonic() - start < seconds:
+            pub.put(payload_of(warm + n))
+            n += 1
+            time.sleep(max(0.0, start + n / _HZ - time.monotonic()))
+        drain_end = time.monotonic() + _DRAIN_S
+        while got[0] < n and time.monotonic() < drain_end:
+            time.sleep(0.01)
+        after = proc_sample(pid)
+    finally:
+        sub.undeclare()
+        pub.undeclare()
     if before is None or after is None:
         raise RuntimeError("the measured process exited")
     return {"messages": n, "answers": got[0],

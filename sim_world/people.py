@@ -8,9 +8,18 @@ detail), never added twice. Zenoh's liveliness callback only records events; the
 loop acts on them through :meth:`People.sync`.
 
 A sim that loses its router sees every token go at once: that says nothing about the
-people, so their bodies stay (standing, by the command timeout) and a leave seen without
-a router, or within :data:`RECONNECT_GRACE_S` of getting it back, is decided only once the
-people had that long to reconnect too; a token back in time is the same person, in place.
+people, so their bodies stay (standing, by the command timeout). A leave is therefore never
+decided on the spot: it waits :data:`LEAVE_CONFIRM_S` (zenoh reports a token's end from the
+same link loss that it reports the router's, in either order, so a leave that arrives just
+before the link looks lost must not be taken at its word), and then until the sim has been
+linked to a router without a break for :data:`RECONNECT_GRACE_S`, so that the people had
+that long to reconnect too; a token back in time is the same person, in place, never
+removed and re-added (which would teleport them). Only then is the token looked up once
+more, and the body removed if it is still gone.
+
+Events (``joined``, ``left``) are published once, when decided, and are not replayed: a
+subscriber that is not linked at that moment misses them. ``NS/sim/state`` always lists
+who is in the world now.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -35,13 +45,17 @@ from .errors import SimError
 from .teleop import DEFAULT_HUMAN_RADIUS_M, read_spawn_request, spawn_key
 from .world import BodySpec, World
 
-__all__ = ["RECONNECT_GRACE_S", "Liveness", "People"]
+__all__ = ["LEAVE_CONFIRM_S", "RECONNECT_GRACE_S", "Liveness", "People"]
 
 _log = logging.getLogger("insetnav.sim")
 
 #: s a person's process has, after the sim's router is back, to be seen again (clients
 #: retry every 1 s at most, see schemas.connect.RETRY)
 RECONNECT_GRACE_S = 3.0
+#: s a token's end waits before it is believed (a lost link shows within milliseconds)
+LEAVE_CONFIRM_S = 0.5
+#: s between two looks at the sim's links while a leave is pending (a zenoh call each)
+_LINK_POLL_S = 0.1
 
 
 class Liveness:
@@ -81,7 +95,8 @@ class People:
     """The teleoperated humans of one sim: who joined, and the join/leave protocol."""
 
     def __init__(self, bus: Bus, scenario: Scenario, world: World, live: Liveness,
-                 event_pub: TypedPublisher[SimEvent]) -> None:
+                 event_pub: TypedPublisher[SimEvent],
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.bus = bus
         self.keys = bus.keys
         self.scenario = scenario
@@ -93,41 +108,45 @@ class People:
         self._slots: dict[str, HumanConfig] = {h.id: h for h in scenario.humans
                                                if h.mode == "teleop"}
         self._spawn_rng = np.random.default_rng([scenario.seed, 7])  # joins don't shift noise
+        self._clock = clock
         # when the sim's link to a router came (back); -inf: opened linked, never lost
         self._linked_since: float | None = -math.inf
-        self._unsure: set[str] = set()  # left while the sim had no router: decide later
+        self._link_polled_at = -math.inf
+        #: the leaves not decided yet: human id -> when its token's end was seen (s)
+        self._pending_leaves: dict[str, float] = {}
 
     def sync(self) -> None:
         """Act on the joins and leaves seen since the last call (from the sim's loop)."""
-        events = self.live.take_human_events()
-        if not events and not self._unsure:
-            return
-        settled = self._settled()  # asked only when it matters: it is a zenoh call
-        for human_id, alive in events:
-            if alive and human_id in self._unsure:
-                self._unsure.discard(human_id)
+        now = self._clock()
+        for human_id, alive in self.live.take_human_events():
+            if alive and human_id in self._pending_leaves:
+                del self._pending_leaves[human_id]
                 _log.info("human %s is back after a lost connection", human_id)
             elif alive:
                 self._join(human_id)
-            elif human_id in self.joined and not settled:
-                self._unsure.add(human_id)
             elif human_id in self.joined:
+                self._pending_leaves.setdefault(human_id, now)
+        if not self._pending_leaves:
+            return
+        linked_for = self._linked_for(now)
+        if linked_for < RECONNECT_GRACE_S:
+            return
+        for human_id, seen_at in sorted(self._pending_leaves.items()):
+            if now - seen_at >= LEAVE_CONFIRM_S:
+                del self._pending_leaves[human_id]
                 self._leave_if_gone(human_id)
-        if self._unsure and settled:
-            for human_id in sorted(self._unsure):
-                self._leave_if_gone(human_id)
-            self._unsure.clear()
 
-    def _settled(self) -> bool:
-        """Linked to a router (or peers) since at least the reconnect grace."""
-        info = self.bus.session.info
-        now = time.monotonic()
-        if not (list(info.routers_zid()) or list(info.peers_zid())):
-            self._linked_since = None
-            return False
-        if self._linked_since is None:
-            self._linked_since = now
-        return now - self._linked_since >= RECONNECT_GRACE_S
+    def _linked_for(self, now: float) -> float:
+        """s the sim has been linked to a router (or peers) without a break seen; 0 if not
+        linked now. Looked at every :data:`_LINK_POLL_S` at most: it is a zenoh call."""
+        if now - self._link_polled_at >= _LINK_POLL_S:
+            self._link_polled_at = now
+            info = self.bus.session.info
+            if not (list(info.routers_zid()) or list(info.peers_zid())):
+                self._linked_since = None
+            elif self._linked_since is None:
+                self._linked_since = now
+        return 0.0 if self._linked_since is None else now - self._linked_since
 
     def _leave_if_gone(self, human_id: str) -> None:
         # the check covers a refused duplicate's token going while the first stays

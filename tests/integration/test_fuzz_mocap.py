@@ -131,7 +131,13 @@ def test_bad_frames_are_counted_logged_and_never_become_poses(router, children):
         time.sleep(0.002)
     put_valid()
     fuzz_s = time.monotonic() - started
-    poll(2.5)
+    # a loaded machine works through the backlog late: wait for the counts, not a fixed time
+    settle_by = time.monotonic() + 60
+    while time.monotonic() < settle_by and not (
+            status and status[-1].rejected == dict(sent)
+            and {p.stamp for _, p in poses} == valid):
+        poll(0.5)
+    poll(1.5)  # nothing more may come: a late extra pose or count would show below
     assert children.procs["mocap"].poll() is None, children.log("mocap")
     assert poses and {key for key, _ in poses} == {keys.robot_pose("r1")}
     assert all((p.x, p.y) == (GOOD.x, GOOD.y) and p.stamp in valid for _, p in poses)

@@ -18,6 +18,7 @@ import pytest
 from schemas.bus import Bus, Inbox
 from schemas.keys import KeySpace
 from schemas.messages import EStop, LaserScan, SimEvent, Twist2D, WorldState
+from sim_world.people import LEAVE_CONFIRM_S
 
 from .conftest import REPO
 
@@ -178,8 +179,11 @@ def test_scripted_human_walks_through_agents_is_seen_and_removed_when_killed(
     children.kill("h1")  # SIGKILL: no goodbye, zenoh drops the token
     killed_at = watch.t()
     assert watch.until(lambda: watch.has_event("left", "h1"), 20), children.log("sim")
-    assert watch.until(lambda: watch.t() > killed_at + 0.5, 20)
-    after = [s for s in watch.states if s.stamp > killed_at + 0.5]
+    left_at = next(e.stamp for e in watch.events if e.kind == "left" and e.a == "h1")
+    # the leave is believed after LEAVE_CONFIRM_S of wall time; sim time runs at most as fast
+    assert left_at - killed_at <= LEAVE_CONFIRM_S + 2.0, (killed_at, left_at)
+    assert watch.until(lambda: watch.t() > left_at + 0.5, 20)
+    after = [s for s in watch.states if s.stamp > left_at]  # the world agrees with the event
     assert after and all("h1" not in bodies(s) for s in after)
     assert all(set(ROBOTS) <= set(bodies(s)) for s in after)
     children.kill("sim", sig=15)
