@@ -8,7 +8,8 @@ input stops arriving at all.
 
 Safety rules, in order: an engaged e-stop, no goal, an invalid or missing scan,
 a pose that is stale, out of order or missing at the scan stamp, each give a
-zero command; the robot moves only on a fresh plan and a fresh pose.
+zero command; the robot moves only on a fresh plan and a fresh pose. A command made
+on a plan carries the stamp of that plan's scan (``plan_stamp``); stops and holds carry None.
 
 Input checks beyond decoding (counted in ``rejected`` as ``<input>/<reason>``): a pose or
 goal with |x| or |y| beyond ``WORLD_LIMIT_M`` (``out_of_range``); a pose whose stamp is not
@@ -106,6 +107,9 @@ class AgentRuntime:
         self._jump_since: float | None = None  # stamp of the first pose of a pending jump
         self._glitch_stamp: float | None = None  # stamp of the newest pose dropped as a jump
         self._plan_stamp: float | None = None   # scan stamp of the adopted waypoint
+        # scan stamp of the plan the navigator executes (commands' plan_stamp); unlike
+        # _plan_stamp (staleness of the dynamics) None once the navigator dropped it
+        self._executing: float | None = None
         # when the scan of the newest plan arrived, until its first command is out (latency)
         self._plan_wall: float | None = None
         self._last_input_wall: float | None = None
@@ -136,7 +140,7 @@ class AgentRuntime:
     def on_estop(self, scope: str, msg: EStop) -> None:
         self.estops[scope] = msg.engaged
         if msg.engaged:
-            self.navigator.hold()
+            self._hold()
 
     @property
     def estopped(self) -> bool:
@@ -186,7 +190,7 @@ class AgentRuntime:
         if verdict == "rebased":  # a new time base: plans of the old one are not fresh
             self._plan_stamp = self._pending_scan = None
             self._last_scan_stamp = None
-            self.navigator.hold()
+            self._hold()
         elif verdict is not None:
             self.rejected[f"pose/{verdict}"] += 1
             return self._command(msg.stamp, 0.0, 0.0), None
@@ -218,7 +222,7 @@ class AgentRuntime:
         self.rejected["pose/relocalised"] += 1
         self._jump_since = None
         self.poses = PoseBuffer()
-        self.navigator.hold()
+        self._hold()
         self._plan_stamp = None
         return True
 
@@ -236,6 +240,11 @@ class AgentRuntime:
         return self._command(self.poses.newest_stamp or 0.0, 0.0, 0.0, answers=False)
 
     # -- planning -------------------------------------------------------------------
+    def _hold(self) -> None:
+        """The navigator forgets its plan: the commands that follow execute none."""
+        self.navigator.hold()
+        self._executing = None
+
     def _drop_pending_scan(self, glitch_stamp: float) -> PendingPlan | None:
         """A scan waiting for the pose that just came as a glitch is answered holding: the
         robot's place at that instant is unknown (lockstep can rely on one answer per scan
@@ -247,7 +256,7 @@ class AgentRuntime:
     def _no_pose_answer(self, stamp: float) -> PendingPlan | None:
         self._pending_scan = None
         self.rejected["scan/no_pose_at_stamp"] += 1
-        self.navigator.hold()
+        self._hold()
         self._state = "holding"
         newest = self.poses.newest()
         return None if newest is None else partial(self._holding_info, stamp, newest)
@@ -293,6 +302,7 @@ class AgentRuntime:
             result = self.navigator.on_scan(scan_input, pose, scan.stamp)
         except InvalidScanError:
             self.rejected["scan/invalid_scan"] += 1
+            self._executing = None  # the navigator holds: it executes no scan's plan
             self._state = "holding"
             return partial(self._holding_info, scan.stamp, pose)
         finished = self._clock()
@@ -304,6 +314,8 @@ class AgentRuntime:
         if finished - arrived_wall > 1.0 / self.params.scan_rate_hz:
             self.stats.deadline_misses += 1
         self._plan_stamp = scan.stamp
+        # a "holding" plan (no free disc: stay) is this scan's answer all the same
+        self._executing = scan.stamp
         self._plan_wall = arrived_wall
         self._state = "holding" if result.status == "holding" else "navigating"
         waypoint = self.navigator.waypoint_world
@@ -347,7 +359,7 @@ class AgentRuntime:
         if not scan_fresh:
             if self._plan_stamp is not None:
                 self._state = "stale"
-                self.navigator.hold()
+                self._hold()
             return self._command(stamp, 0.0, 0.0)
         pose = np.array([pose_msg.x, pose_msg.y, pose_msg.yaw])
         v, omega = self.navigator.on_pose(pose)
@@ -355,17 +367,19 @@ class AgentRuntime:
             self._state = "arrived"
         elif self._state in ("stale", "arrived", "estop", "waiting"):
             self._state = "navigating"
-        cmd = self._command(stamp, v, omega)
+        cmd = self._command(stamp, v, omega, plan_stamp=self._executing)
         if self._plan_wall is not None:
             self.stats.latency_ms.append((self._clock() - self._plan_wall) * 1e3)
             self._plan_wall = None
         return cmd
 
-    def _command(self, stamp: float, v: float, omega: float, answers: bool = True) -> Twist2D:
+    def _command(self, stamp: float, v: float, omega: float, answers: bool = True,
+                 plan_stamp: float | None = None) -> Twist2D:
         if not (math.isfinite(v) and math.isfinite(omega)):
             v, omega = 0.0, 0.0
         self._last_cmd = (v, omega)
-        return Twist2D(stamp=stamp, v=v, omega=omega, answers_stamp=stamp if answers else None)
+        return Twist2D(stamp=stamp, v=v, omega=omega, answers_stamp=stamp if answers else None,
+                       plan_stamp=plan_stamp)
 
     # -- reporting ------------------------------------------------------------------
     def status(self, rejected_on_wire: Counter[str]) -> AgentStatus:

@@ -5,12 +5,31 @@ the launcher with its embedded router), in real time. While it runs the bench sa
 process of the run from ``/proc`` (Linux): CPU time (utime + stime) and RSS/PSS and
 threads, and listens to the agents' AgentStatus on the run's router. Reported:
 
-* ``deadline_miss_rate``: sum of the agents' deadline misses (a plan not finished before the
-  next scan) over their plans;
-* ``latency_ms_median`` / ``latency_ms_p99``: scan arrival to the first command on the new
-  plan, as each agent measures it; the median of the agents' medians and the largest p99;
+* end to end, from sim_world's side (its ``scan_answers.csv``, :mod:`sim_world.scan_answers`):
+  every scan sim_world published for a robot whose agent was alive and which had not
+  arrived, stamped at or after ``--warmup`` s of sim time and early enough that its whole
+  period (1 / scan rate) lies before the run's end, is one trial (``scans_published``). It is
+  answered in time (``scans_answered_in_time``) when a command made on the plan of that scan
+  (``Twist2D.plan_stamp`` equal to its stamp) was taken by sim_world within one scan period
+  of the stamp, in sim time. Every other trial is a miss: answered late
+  (``scans_answered_late``), or never (``scans_unanswered``: overwritten in the agent's
+  newest-only inbox, answered holding, refused, its command lost or overtaken; of those,
+  ``scans_superseded`` were followed by a command on a newer scan's plan first).
+  ``end_to_end_miss_rate`` = 1 - in time / published; ``end_to_end_latency_ms_median`` /
+  ``_p99``: sim time at which sim_world took the first answering command minus the scan's
+  stamp, over the answered trials (late ones included), so queueing anywhere shows.
+  ``scans_excluded``: scans in the window of robots whose agent was not alive or that had
+  arrived (not trials);
+* ``deadline_miss_rate``: as the agents count it (their AgentStatus): plans that finished
+  more than one scan period after the agent took the scan from its inbox, over the plans
+  made; a scan overwritten in the inbox, answered holding or never planned counts in
+  neither, and time in the inbox before it was taken is not in it;
+* ``latency_ms_median`` / ``latency_ms_p99``: from the agent taking the scan from its inbox
+  to its first command on the new plan, as each agent measures it; the median of the agents'
+  medians and the largest p99 (whole run, no warm-up);
 * ``cpu_per_agent`` (fraction of one core, mean over agents), ``rss_mb_per_agent`` (median),
-  the same for sim_world, mocap_bridge and the launcher, over the run after a warm-up;
+  the same for sim_world, mocap_bridge and the launcher, over each process's life after the
+  first ``--warmup`` s of it;
 * ``collisions`` and ``finished`` (every robot arrived) from the run's metrics.json, and
   sim_world's own real-time factor from its log.
 """
@@ -39,6 +58,7 @@ from schemas.connect import ConnectOptions, zenoh_config
 from schemas.errors import DecodeError
 from schemas.keys import DEFAULT_NAMESPACE, KeySpace
 from schemas.messages import AgentStatus
+from sim_world.scan_answers import read_outcomes, summarize
 
 __all__ = ["ProcSample", "add_arguments", "child_argvs", "free_port", "proc_sample",
            "role_of", "run", "wait_port"]
@@ -247,7 +267,26 @@ def _row(n: int, watch: _Watch, warmup_s: float, out: Path, wall: float,
         and bool(metrics.get("robots")))
     row["exit_code"] = code
     row["out"] = str(out)
-    return row
+    return {"agents": n, **_end_to_end(out, metrics, warmup_s), **row}  # e2e first
+
+
+def _end_to_end(out: Path, metrics: dict, warmup_s: float) -> dict[str, object]:
+    """The scan trials of the run folder ``out`` from ``warmup_s`` s of sim time to the end
+    of the run (module docstring); NaN rates and zero counts without scan_answers.csv."""
+    path = out / "scan_answers.csv"
+    end_s = (metrics.get("scan_answers") or {}).get("end_s")
+    rows = read_outcomes(path) if path.exists() else []
+    s = summarize(rows, warmup_s, math.inf if end_s is None else float(end_s))
+    return {
+        "scans_published": s["trials"], "scans_answered_in_time": s["on_time"],
+        "end_to_end_miss_rate": s["miss_rate"],
+        "end_to_end_latency_ms_median": s["latency_ms_median"],
+        "end_to_end_latency_ms_p99": s["latency_ms_p99"],
+        "scans_answered_late": s["late"],
+        "scans_unanswered": s["superseded"] + s["unanswered"],
+        "scans_superseded": s["superseded"],
+        "scans_excluded": s["published"] - s["trials"],
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -266,11 +305,19 @@ def run(args: argparse.Namespace) -> int:
     m = report["machine"]
     print(f"machine: {m['cpu']}, {m['cores']} cores, load {m['loadavg']} -> "
           f"{report['loadavg_after']}")
-    print(f"{'N':>3} {'miss%':>6} {'lat med':>7} {'p99':>6} {'cpu/ag':>6} {'rss/ag':>6} "
-          f"{'pss/ag':>6} {'cpu sim':>7} {'rss sim':>7} {'rt x':>5} {'coll':>4} {'done':>4}")
+    print(f"end to end (sim_world's side, sim time >= {args.warmup:g} s): a scan is on time "
+          "when a command on its plan reached sim_world within one scan period")
+    print(f"{'N':>3} {'scans':>6} {'in time':>7} {'late':>5} {'never':>6} {'miss%':>6} "
+          f"{'e2e med':>7} {'p99':>6} | agents' own: {'miss%':>6} {'plans':>6} "
+          f"{'lat med':>7} {'p99':>6} | {'cpu/ag':>6} {'rss/ag':>6} {'pss/ag':>6} "
+          f"{'cpu sim':>7} {'rss sim':>7} {'rt x':>5} {'coll':>4} {'done':>4}")
     for c in cases:
-        print(f"{c['agents']:>3} {100 * c['deadline_miss_rate']:6.2f} "
-              f"{c['latency_ms_median']:7.2f} {c['latency_ms_p99']:6.1f} "
+        print(f"{c['agents']:>3} {c['scans_published']:>6} {c['scans_answered_in_time']:>7} "
+              f"{c['scans_answered_late']:>5} {c['scans_unanswered']:>6} "
+              f"{100 * c['end_to_end_miss_rate']:6.2f} "
+              f"{c['end_to_end_latency_ms_median']:7.1f} {c['end_to_end_latency_ms_p99']:6.1f} "
+              f"| {'':>12} {100 * c['deadline_miss_rate']:6.2f} {c['plans']:>6} "
+              f"{c['latency_ms_median']:7.2f} {c['latency_ms_p99']:6.1f} | "
               f"{c['cpu_per_agent']:6.3f} {c['rss_mb_per_agent']:6.1f} "
               f"{c['pss_mb_per_agent']:6.1f} {c['cpu_per_sim_world']:7.3f} "
               f"{c['rss_mb_per_sim_world']:7.1f} {c['sim_real_time_factor']:5.2f} "
@@ -305,6 +352,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=positive_seconds,
                         help="sim seconds per run (default: the circle swap's own limit)")
     parser.add_argument("--warmup", type=seconds, default=5.0,
-                        help="seconds of each process's life left out of CPU figures (default 5)")
+                        help="seconds left out of the figures: of each process's life for CPU, "
+                             "of sim time for the end-to-end scan counts (default 5)")
     parser.add_argument("--out", help="keep the run folders here (default: a temporary folder)")
 

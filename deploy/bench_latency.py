@@ -5,7 +5,10 @@ N ``insetnav agent`` processes (clients of it), publishes 100 Hz poses to every 
 5 Hz scan to each (phases staggered over the period, as sim_world's are), and times, with
 ``perf_counter_ns`` in this process, a scan's ``put`` to the arrival of the command that
 answers the pose of the same stamp (published right after the scan, same priority, so the
-agent plans on that scan before it answers the pose). In the same run, interleaved with
+agent plans on that scan before it answers the pose): ``answered`` counts those commands,
+``answered_on_new_plan`` those of them made on the plan of that scan (``plan_stamp`` equal to
+the scan's stamp; a command on an older plan, or on none, answers the pose but not the
+scan, and its time is still in the loop figures). In the same run, interleaved with
 the scans, an echo process (same client setup, same callback-then-wake pattern as the
 agent, no planning) answers a scan-sized ping with a command-sized pong: both sides of the
 comparison see the same load. Added latency = loop median - ping-pong median; the target is
@@ -39,7 +42,7 @@ from schemas.codec import decode, encode
 from schemas.connect import ConnectOptions, stop_on_signals, zenoh_config
 from schemas.errors import DecodeError, SchemaError
 from schemas.keys import KeySpace, validate_namespace
-from schemas.messages import AgentStatus, LaserScan, PlanInfo, Pose2D, Twist2D
+from schemas.messages import AgentStatus, LaserScan, Pose2D, Twist2D
 
 __all__ = ["add_arguments", "echo_main", "run", "runtime_cost", "synthetic_scan"]
 
@@ -94,6 +97,7 @@ def _measure(session: zenoh.Session, keys: KeySpace, ids: list[str], rounds: int
     busy0: list[ProcSample | None] = []
     cmds, plans, pongs, statuses = _Recorder(), _Recorder(), _Recorder(), _Recorder()
     subs = [session.declare_subscriber(keys.robot_cmd_vel("*"), cmds),
+            # not read: subscribed as sim_world is, so the agents' PlanInfo goes out
             session.declare_subscriber(keys.robot_plan("*"), plans),
             session.declare_subscriber(f"{keys.ns}/bench/pong", pongs),
             session.declare_subscriber(keys.robot_status("*"), statuses)]
@@ -133,7 +137,7 @@ def _measure(session: zenoh.Session, keys: KeySpace, ids: list[str], rounds: int
     time.sleep(1.5)  # the last answers and a status from every agent
     for handle in [*subs, ping_pub, *(p for pair in pubs.values() for p in pair)]:
         handle.undeclare()
-    row = _row(ids, rounds, cmds, plans, pongs, statuses, scan_sent, ping_sent)
+    row = _row(ids, rounds, cmds, pongs, statuses, scan_sent, ping_sent)
     for name, (cpu, rss, threads) in (("idle", idle), ("busy", busy)):
         row[f"agent_cpu_{name}"] = cpu
         row[f"agent_rss_mb_{name}"] = rss
@@ -162,7 +166,7 @@ def _sleep_until(t_ns: int) -> None:
         time.sleep(left)
 
 
-def _row(ids: list[str], rounds: int, cmds: _Recorder, plans: _Recorder, pongs: _Recorder,
+def _row(ids: list[str], rounds: int, cmds: _Recorder, pongs: _Recorder,
          statuses: _Recorder, scan_sent: dict[tuple[str, float], int],
          ping_sent: list[int]) -> dict[str, object]:
     keys_of = {f"/robot/{i}/": i for i in ids}
@@ -170,9 +174,6 @@ def _row(ids: list[str], rounds: int, cmds: _Recorder, plans: _Recorder, pongs: 
     def robot(key: str) -> str:
         return next(i for frag, i in keys_of.items() if frag in key)
 
-    planned = set()
-    for _, key, data in plans.items:
-        planned.add((robot(key), round(decode(data, PlanInfo).stamp, 6)))
     loop, on_plan = [], 0
     for t, key, data in cmds.items:
         cmd = decode(data, Twist2D)
@@ -182,7 +183,8 @@ def _row(ids: list[str], rounds: int, cmds: _Recorder, plans: _Recorder, pongs: 
         sent = scan_sent.pop(k, None)
         if sent is not None:
             loop.append((t - sent) / 1e6)
-            on_plan += k in planned
+            # the scan's stamp is the pose's (one tick); the agent copies it exactly
+            on_plan += cmd.plan_stamp is not None and round(cmd.plan_stamp, 6) == k[1]
     pong_t = [t for t, _, _ in pongs.items]
     pp = [(b - a) / 1e6 for a, b in zip(ping_sent, pong_t, strict=False)]
     compute, misses, plans_n = [], 0, 0
@@ -366,7 +368,8 @@ def echo_main(argv: list[str]) -> int:
         pending.append(sample.payload.to_bytes())
         wake.set()
 
-    pong = encode(Twist2D(stamp=0.0, v=0.1, omega=0.2, answers_stamp=0.0))
+    # the size of an agent's command on a plan
+    pong = encode(Twist2D(stamp=0.0, v=0.1, omega=0.2, answers_stamp=0.0, plan_stamp=0.0))
     config = zenoh_config(ConnectOptions(connect=(args.connect,), namespace=args.namespace))
     with zenoh.open(config) as session:
         pub = session.declare_publisher(f"{args.namespace}/bench/pong", express=True,

@@ -134,7 +134,8 @@ class CommandGate:
             return False
         v = min(max(msg.v, -self._v_max), self._v_max)
         omega = min(max(msg.omega, -self._w_max), self._w_max)
-        self._cmd = Twist2D(stamp=msg.stamp, v=v, omega=omega, answers_stamp=msg.answers_stamp)
+        self._cmd = Twist2D(stamp=msg.stamp, v=v, omega=omega, answers_stamp=msg.answers_stamp,
+                            plan_stamp=msg.plan_stamp)
         self._cmd_at, self._pending = now, True
         return True
 

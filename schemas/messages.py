@@ -240,14 +240,23 @@ class Twist2D(Message):
     """Unicycle command in ``frame_id``: forward speed v (m/s), yaw rate omega (rad/s).
 
     ``answers_stamp`` is the stamp of the Pose2D this command answers (lockstep matching).
+    ``plan_stamp`` is the stamp of the LaserScan whose plan this command executes, so a
+    receiver can time a scan end to end (sim_world's scan answers); None when the sender has
+    no plan of a scan to execute (no plan yet, holding, stopped, e-stopped, a person's
+    command). Version 2: version 1 had no ``plan_stamp``.
     """
 
     TYPE_TAG: ClassVar[str] = "insetnav/Twist2D"
+    # 2: plan_stamp added. Every field is on the wire, so a version-1 peer would refuse the
+    # new key as "invalid"; the version makes the mismatch say what it is (wrong_version)
+    # both ways, rather than a new decoder taking an old agent's commands as planless.
+    SCHEMA_VERSION: ClassVar[int] = 2
 
     frame_id: FrameId = "base_link"
     v: Finite
     omega: Finite
     answers_stamp: Stamp | None = None
+    plan_stamp: Stamp | None = None
 
 
 class Goal(Message):

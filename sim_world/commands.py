@@ -15,6 +15,7 @@ from schemas.messages import EStop, PlanInfo, Twist2D
 
 from .errors import SimError, UnknownBodyError
 from .people import People
+from .scan_answers import ScanAnswers
 from .world import World
 
 __all__ = ["ABSURD_COMMAND_FACTOR", "CommandGate"]
@@ -27,11 +28,15 @@ ABSURD_COMMAND_FACTOR = 10.0
 
 
 class CommandGate:
-    """Commands into the world: e-stop-gated, checked, counted; answers noted for lockstep."""
+    """Commands into the world: e-stop-gated, checked, counted; answers noted for lockstep
+    and, given ``answers``, every robot command for the end-to-end scan answers."""
 
     def __init__(self, world: World, keys: KeySpace, people: People, lockstep: bool,
-                 on_plan: Callable[[str, PlanInfo], None]) -> None:
+                 on_plan: Callable[[str, PlanInfo], None],
+                 answers: ScanAnswers | None = None) -> None:
         self.world = world
+        # every robot command taken from the bus, with the sim time it was taken at
+        self._answers = answers
         self.keys = keys
         self.people = people
         self.lockstep = lockstep
@@ -68,6 +73,10 @@ class CommandGate:
                 continue
             if robot:
                 self.last_answer[body_id] = msg.answers_stamp
+                if self._answers is not None:
+                    # before the lockstep filter and the checks: the command reached the
+                    # sim now, whichever pose it answers (e-stops only zero what it asks)
+                    self._answers.command(body_id, msg.plan_stamp, self.world.t)
             if self.lockstep and robot and msg.answers_stamp != answers_for:
                 continue  # only answers to this step's pose count in lockstep
             stopped = robot and (self.estopped or body_id in self.robot_estops)

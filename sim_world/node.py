@@ -55,6 +55,7 @@ from .ledger import AnswerLedger
 from .metrics import is_planner_call, planner_compute
 from .outputs import SimOutputs
 from .people import Liveness, People
+from .scan_answers import ScanAnswers
 from .world import World
 
 __all__ = ["main", "register", "run"]
@@ -96,7 +97,8 @@ class SimNode:
         bus.subscribe(self.inbox, keys.robot_estop("*"), EStop, "robot_estop", latched=True)
         bus.watch_liveliness(keys.alive("agent", "*"), self.live.on_event)
         bus.watch_liveliness(keys.alive("human", "*"), self.live.on_event)
-        self.out = SimOutputs(bus, scenario, lockstep, out_dir)
+        self.out = SimOutputs(bus, scenario, lockstep, out_dir, on_scan=self._scan_published)
+        self.answers = ScanAnswers(sink=self.out.scan_answer)  # scan_answers.csv
         self.people = People(bus, scenario, world, self.live, self.out.event_pub)
         bus.liveliness_token(keys.alive("sim", "world"))
         mocap_hz = scenario.sim.lockstep_mocap_hz if lockstep else scenario.sim.mocap_hz
@@ -115,7 +117,8 @@ class SimNode:
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._state_due = False
         self._frame_number = 0
-        self.gate = CommandGate(world, self.keys, self.people, lockstep, self._on_plan)
+        self.gate = CommandGate(world, self.keys, self.people, lockstep, self._on_plan,
+                                self.answers)
 
     # -- inputs -----------------------------------------------------------------------
     def publish_status(self) -> None:
@@ -142,6 +145,12 @@ class SimNode:
                 self._unadopted.append((rid, msg))  # adopted with the next frame (below)
             else:
                 self.world.on_plan(rid, msg)
+
+    def _scan_published(self, rid: str, stamp: float) -> None:
+        """A trial when the robot's agent is alive and (unless patrolling) it is not home."""
+        home = not self.scenario.sim.patrol and self.world.metrics.reached(rid)
+        self.answers.published(rid, stamp, self.world.scan_period,
+                               live=rid in self.live.snapshot(), arrived=home)
 
     def _adopt_plans(self) -> None:
         """Lockstep: the plans that came in since the last frame take effect now, the instant
@@ -360,6 +369,8 @@ class SimNode:
                                         kind="finished" if reason == "finished" else "timeout"))
         metrics = self.world.report(planner=planner_compute(self._compute_ms),
                                     messages={"rejected": self.gate.rejected_commands})
+        self.answers.close(self.world.t)
+        metrics["scan_answers"] = self.answers.summary()
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "world_metrics.json").write_text(json.dumps(metrics, indent=2))

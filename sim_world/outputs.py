@@ -1,12 +1,14 @@
 """What sim_world publishes: scans, mocap frames, world state, clock, events, its status.
 
 One :class:`SimOutputs` per process owns the publishers, turns deliveries and world snapshots
-into messages, and streams ``trajectories.csv`` as the run goes (a long patrol or soak run
-must not grow in memory).
+into messages, and streams ``trajectories.csv`` and ``scan_answers.csv`` (what became of
+every scan, :mod:`sim_world.scan_answers`) as the run goes (a long patrol or soak run must
+not grow in memory).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
 
@@ -25,6 +27,7 @@ from schemas.scenario import Scenario
 
 from .build import lidar_spec
 from .inject import Delivery, FrameDelivery
+from .scan_answers import CSV_HEADER, ScanOutcome, csv_line
 from .world import World
 
 __all__ = ["SimOutputs"]
@@ -33,10 +36,12 @@ __all__ = ["SimOutputs"]
 class SimOutputs:
     """The publishers of sim_world and the messages they carry."""
 
-    def __init__(self, bus: Bus, scenario: Scenario, lockstep: bool,
-                 out_dir: Path | None) -> None:
+    def __init__(self, bus: Bus, scenario: Scenario, lockstep: bool, out_dir: Path | None,
+                 on_scan: Callable[[str, float], None] | None = None) -> None:
         keys = bus.keys
         self.lockstep = lockstep
+        #: told (robot id, stamp s) of every scan just put on the bus
+        self._on_scan = on_scan
         spec = lidar_spec(scenario)
         self._scan_template = dict(
             angle_min=spec.angle_min, angle_max=spec.angle_max,
@@ -55,10 +60,13 @@ class SimOutputs:
         self.status_pub = bus.publisher(keys.sim_status(), ProcessStatus,
                                         drop_when_congested=True)
         self._trajectory: TextIO | None = None
+        self._scan_answers: TextIO | None = None
         if out_dir is not None:
             out_dir.mkdir(parents=True, exist_ok=True)
             self._trajectory = (out_dir / "trajectories.csv").open("w")
             self._trajectory.write("t,id,x,y,yaw\n")
+            self._scan_answers = (out_dir / "scan_answers.csv").open("w")
+            self._scan_answers.write(CSV_HEADER)
         self._arrived: set[str] = set()
 
     def delivery(self, item: Delivery) -> None:
@@ -73,6 +81,13 @@ class SimOutputs:
         else:
             self.scan_pubs[item.robot_id].put(LaserScan(stamp=item.stamp, ranges=item.ranges,
                                                         **self._scan_template))
+            if self._on_scan is not None:
+                self._on_scan(item.robot_id, item.stamp)
+
+    def scan_answer(self, row: ScanOutcome) -> None:
+        """One decided scan into scan_answers.csv (nothing without a run folder)."""
+        if self._scan_answers is not None:
+            self._scan_answers.write(csv_line(row))
 
     def state(self, world: World) -> None:
         """Ground truth and the clock now; a trajectory row per body; ``arrived`` events.
@@ -103,6 +118,7 @@ class SimOutputs:
                 self.event_pub.put(SimEvent(stamp=world.t, kind="arrived", a=body_id))
 
     def close(self) -> None:
-        if self._trajectory is not None:
-            self._trajectory.close()
-            self._trajectory = None
+        for f in (self._trajectory, self._scan_answers):
+            if f is not None:
+                f.close()
+        self._trajectory = self._scan_answers = None

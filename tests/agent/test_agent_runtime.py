@@ -266,3 +266,64 @@ def test_deferred_plan_info_is_the_one_on_pose_would_have_built():
             assert info_l.directions.tobytes() == info_e.directions.tobytes()
             assert info_l.D.tobytes() == info_e.D.tobytes()
     assert built == 3
+
+
+# -- plan_stamp: which scan's plan a command executes (sim_world times scans end to end) ----
+
+def test_commands_carry_the_stamp_of_the_scan_whose_plan_they_execute(rt):
+    assert rt.on_pose(pose(0.0))[0].plan_stamp is None  # no plan yet
+    rt.on_scan(scan(0.0))
+    cmd, _ = rt.on_pose(pose(0.01))
+    assert moving(cmd) and cmd.plan_stamp == 0.0
+    assert rt.on_pose(pose(0.02))[0].plan_stamp == 0.0  # still that plan
+    assert rt.on_scan(scan(0.2)) is None  # waits for the pose at 0.2
+    cmd, plan = rt.on_pose(pose(0.2))  # the pose completes the scan: the new plan at once
+    assert plan is not None and plan.stamp == 0.2
+    assert moving(cmd) and cmd.plan_stamp == 0.2
+
+
+def test_a_planner_hold_is_a_plan_of_its_scan(rt):
+    rt.on_pose(pose(0.0))
+    plan = rt.on_scan(scan(0.0, np.full(BEAMS, 0.17)))  # walled in: no free disc
+    assert plan is not None and plan.status == "holding"
+    cmd, _ = rt.on_pose(pose(0.01))
+    assert not moving(cmd) and cmd.plan_stamp == 0.0
+
+
+@pytest.mark.parametrize("cause", ["no_goal", "invalid_scan", "no_pose", "estop", "stale"])
+def test_stops_and_holds_execute_no_plan(cause):
+    rt = AgentRuntime("r1", NavigatorParams(), FakeClock(),
+                      goal=None if cause == "no_goal" else (2.0, 0.5))
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    if cause != "no_goal":
+        assert rt.on_pose(pose(0.01))[0].plan_stamp == 0.0
+    if cause == "invalid_scan":
+        rt.on_pose(pose(0.2))
+        rt.on_scan(scan(0.2, np.full(BEAMS, np.nan)))
+        after = pose(0.21)
+    elif cause == "no_pose":
+        rt.on_scan(scan(0.1))
+        rt.on_pose(pose(1.0))  # no pose near 0.1: answered holding, the plan dropped
+        after = pose(1.01)
+    elif cause == "estop":
+        rt.on_estop("estop_all", EStop(stamp=0.0, engaged=True))
+        assert rt.on_pose(pose(0.02))[0].plan_stamp is None
+        rt.on_estop("estop_all", EStop(stamp=0.0, engaged=False))
+        after = pose(0.03)  # released, but the plan was dropped with the e-stop
+    elif cause == "stale":
+        after = pose(rt.params.scan_timeout_s + 0.01)
+    else:
+        after = pose(0.01)
+    cmd, _ = rt.on_pose(after)
+    assert not moving(cmd) and cmd.plan_stamp is None
+
+
+def test_the_watchdog_stop_executes_no_plan(rt):
+    clock: FakeClock = rt._clock
+    rt.on_pose(pose(0.0))
+    rt.on_scan(scan(0.0))
+    assert rt.on_pose(pose(0.01))[0].plan_stamp == 0.0
+    clock.now += rt.params.pose_timeout_s + 0.01
+    stop = rt.watchdog()
+    assert stop is not None and stop.plan_stamp is None

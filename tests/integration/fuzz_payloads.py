@@ -91,8 +91,8 @@ def garbage(valid: Message, other: Message) -> st.SearchStrategy[Payload]:
         st.sampled_from(fields).map(without),
         st.just(pack({**wire(valid), "extra": 1})),
         st.just(encode(other)),
-        st.sampled_from([0, 2, 99, -1, "1", 1.0, None, True]).map(
-            lambda v: pack({**wire(valid), "v": v})),
+        st.sampled_from([0, model.SCHEMA_VERSION - 1, model.SCHEMA_VERSION + 1, 99, -1, "1",
+                         1.0, None, True]).map(lambda v: pack({**wire(valid), "v": v})),
     )
     if any(isinstance(v, bytes) for v in wire(valid).values()):
         arrays = [k for k, v in wire(valid).items() if isinstance(v, bytes)]

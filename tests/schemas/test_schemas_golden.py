@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from schemas.codec import decode, encode, peek_type
+from schemas.errors import DecodeError
 from schemas.messages import (
     MESSAGE_TYPES,
     AgentStatus,
@@ -73,13 +74,14 @@ CASES: list[tuple[Message, dict[str, object], str]] = [
         ),
     ),
     (
-        Twist2D(stamp=2.0, v=0.22, omega=-1.0, answers_stamp=1.99),
-        {"t": "insetnav/Twist2D", "v": 1, "stamp": 2.0, "frame_id": "base_link", "v_": 0.22,
-         "omega": -1.0, "answers_stamp": 1.99},
+        Twist2D(stamp=2.0, v=0.22, omega=-1.0, answers_stamp=1.99, plan_stamp=1.8),
+        {"t": "insetnav/Twist2D", "v": 2, "stamp": 2.0, "frame_id": "base_link", "v_": 0.22,
+         "omega": -1.0, "answers_stamp": 1.99, "plan_stamp": 1.8},
         (
-            "87a174b0696e7365746e61762f54776973743244a17601a57374616d70cb4000000000000000a866"
+            "88a174b0696e7365746e61762f54776973743244a17602a57374616d70cb4000000000000000a866"
             "72616d655f6964a9626173655f6c696e6ba2765fcb3fcc28f5c28f5c29a56f6d656761cbbff00000"
-            "00000000ad616e73776572735f7374616d70cb3fffd70a3d70a3d7"
+            "00000000ad616e73776572735f7374616d70cb3fffd70a3d70a3d7aa706c616e5f7374616d70cb3f"
+            "fccccccccccccd"
         ),
     ),
     (
@@ -231,6 +233,28 @@ def test_decode_golden_gives_message(msg: Message, wire: dict, hexed: str) -> No
     decoded = decode(bytes.fromhex(hexed), type(msg))
     assert decoded == msg
     assert peek_type(bytes.fromhex(hexed)) == type(msg).TYPE_TAG
+
+
+#: a version-1 Twist2D (before plan_stamp), as an agent of that version sent it
+TWIST2D_V1 = (
+    "87a174b0696e7365746e61762f54776973743244a17601a57374616d70cb4000000000000000a866"
+    "72616d655f6964a9626173655f6c696e6ba2765fcb3fcc28f5c28f5c29a56f6d656761cbbff00000"
+    "00000000ad616e73776572735f7374616d70cb3fffd70a3d70a3d7"
+)
+
+
+def test_version_1_twist_is_refused_as_wrong_version() -> None:
+    """An old agent's command is refused by its version, not taken as one without a plan."""
+    with pytest.raises(DecodeError) as info:
+        decode(bytes.fromhex(TWIST2D_V1), Twist2D)
+    assert info.value.reason == "wrong_version"
+    assert Twist2D.SCHEMA_VERSION == 2
+
+
+def test_twist_without_a_plan_carries_plan_stamp_nil() -> None:
+    wire = msgpack.unpackb(encode(Twist2D(stamp=1.0, v=0.0, omega=0.0)), raw=False)
+    assert list(wire)[-2:] == ["answers_stamp", "plan_stamp"]
+    assert wire["plan_stamp"] is None and wire["v"] == 2
 
 
 def test_golden_scan_keeps_rep117_values() -> None:
