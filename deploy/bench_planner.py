@@ -1,17 +1,31 @@
-"""``insetnav bench planner``: per-plan time of a full planning instance vs a static baseline.
+"""``insetnav bench planner``: planner-only time per plan, and the agent's whole per-scan work.
 
-A planning instance is what the agent runs per scan: scan preprocessing, D for
-every direction, the waypoint, its adoption in the world frame and one control
-command (``Navigator.on_scan`` + ``Navigator.on_pose``). The baseline anyone can
-check is one vectorised float64 numpy evaluation of the static rule at 360 beams:
-``a = rho cos(theta_m - theta_n) + r``, the masked ratio ``b / (2a)`` and its min
-over the measurements, for 361 directions x 360 points.
+Two figures, labelled as they are measured:
+
+* **planner-only** (``cases[].median_ms``, ``p90_ms``, ``p99_ms``): one
+  ``Navigator.on_scan`` + ``Navigator.on_pose`` (scan preprocessing, D for every
+  direction, the waypoint, its adoption in the world frame, one control command) on a
+  synthetic room (:func:`make_scene`) whose moving beams come with *perfect* per-beam
+  velocities: no perception, no message handling. ``ratio`` compares it with the baseline
+  anyone can check, ``baseline_ms``: one vectorised float64 numpy evaluation of the static
+  rule at 360 beams, ``a = rho cos(theta_m - theta_n) + r``, the masked ratio ``b / (2a)``
+  and its min over the measurements, for 361 directions x 360 points.
+* **whole per-scan: perception + planning** (``per_scan_ms_median``, ``per_scan_ms_p99``):
+  ``AgentRuntime.on_scan``, the call an agent process makes when a LaserScan arrives (scan
+  checks, the perception update that tracks moving neighbours, planning, the PlanInfo), on
+  real scans of a crowded run: :data:`deploy.scan_sequence.CROWDED` (swap16, seed 1,
+  robots r1-r4, scans stamped in [10, 13) s, 60 scans), each timed scan replayed on the
+  runtime state the run had and checked to give the run's plan. ``per_scan`` says what ran.
+
+On the crowded scans the whole per-scan time is several times the planner-only figure:
+the perception update is a little over half of it on the 2-core development machine.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,8 +36,10 @@ from agent.navigator import Navigator
 from agent.params import NavigatorParams, VelocityMode
 from agent.scan import ScanInput
 from deploy.bench_sim import machine_info
+from deploy.scan_sequence import CROWDED, ScanSequence, build_sequence, time_per_scan
 
-__all__ = ["BenchScene", "add_arguments", "baseline_static", "make_scene", "run", "time_calls"]
+__all__ = ["BenchScene", "PerScan", "add_arguments", "baseline_static", "make_scene",
+           "per_scan_report", "run", "time_calls"]
 
 _BEAMS = (64, 360, 720, 1440)
 _FRACTIONS = (0.0, 0.2)
@@ -117,6 +133,34 @@ def _plan_case(beams: int, fraction: float, mode: VelocityMode, plans: int,
     return time_calls(once, plans, warmup)
 
 
+@dataclass(frozen=True)
+class PerScan:
+    """Whole per-scan work over a sequence: median and p99 (ms), and what ran (JSON-ready)."""
+
+    median_ms: float
+    p99_ms: float
+    samples: int
+    info: dict[str, object]
+
+
+def per_scan_report(sequence: ScanSequence, samples: int) -> PerScan:
+    """Time at least ``samples`` scans of ``sequence``, in whole passes over its window."""
+    passes = max(1, math.ceil(samples / sequence.window_scans()))
+    t = time_per_scan(sequence, passes)
+    spec = sequence.spec
+    moving = [e.plan.n_moving for s in sequence.streams for e in s.window_scans()
+              if e.plan is not None]
+    info: dict[str, object] = {
+        "timed": "AgentRuntime.on_scan (scan checks, perception update, planning, PlanInfo)",
+        "scenario": spec.scenario, "seed": spec.seed, "robots": list(spec.robots),
+        "window_s": list(spec.window_s), "scans": sequence.window_scans(), "passes": passes,
+        "samples": int(t.size), "p90_ms": float(np.percentile(t, 90)),
+        "moving_beams_median": float(np.median(moving)) if moving else 0.0,
+        "sequence_sha256": sequence.sha256(),
+    }
+    return PerScan(float(np.median(t)), float(np.percentile(t, 99)), int(t.size), info)
+
+
 def run(args: argparse.Namespace) -> int:
     plans, warmup = args.plans, max(10, args.plans // 10)
     beams_list = tuple(args.beams) if args.beams else _BEAMS
@@ -139,25 +183,42 @@ def run(args: argparse.Namespace) -> int:
         rows.append({"beams": beams, "moving_fraction": fraction, "mode": mode,
                      "median_ms": med, "p90_ms": float(np.percentile(t, 90)),
                      "p99_ms": float(np.percentile(t, 99)), "ratio": med / base_ms})
-    report = {"machine": machine_info(), "baseline_ms": base_ms, "plans": plans, "cases": rows}
+    built = time.perf_counter()
+    sequence = build_sequence(CROWDED)
+    build_s = time.perf_counter() - built
+    per_scan = per_scan_report(sequence, plans)
+    m = machine_info()
+    report = {"machine": m, "baseline_ms": base_ms, "plans": plans, "cases": rows,
+              "per_scan_ms_median": per_scan.median_ms, "per_scan_ms_p99": per_scan.p99_ms,
+              "per_scan": {**per_scan.info, "build_s": build_s}}
     if args.json:
         print(json.dumps(report))
         return 0
-    m = report["machine"]
-    print(f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, numpy {m['numpy']}")
+    print(f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, numpy {m['numpy']}, "
+          f"load {m.get('loadavg')}")
     print(f"baseline (static rule, 360 x 361, float64 broadcast): {base_ms:.3f} ms median")
+    print("planner-only (Navigator.on_scan + on_pose on a synthetic room, perfect per-beam "
+          "velocities, no perception):")
     print(f"{'beams':>6} {'moving':>6} {'mode':>15} {'median':>8} {'p90':>8} {'p99':>8} "
           f"{'ratio':>6}   (ms, {plans} plans)")
     for r in rows:
         print(f"{r['beams']:>6} {r['moving_fraction']:>6.1f} {r['mode']:>15} "
               f"{r['median_ms']:8.3f} {r['p90_ms']:8.3f} {r['p99_ms']:8.3f} {r['ratio']:6.2f}")
+    spec = sequence.spec
+    print(f"whole per-scan: perception + planning (AgentRuntime.on_scan on "
+          f"{sequence.window_scans()} real scans of {spec.scenario} seed {spec.seed}, robots "
+          f"{','.join(spec.robots)}, stamps [{spec.window_s[0]:g}, {spec.window_s[1]:g}) s; "
+          f"built in {build_s:.1f} s): {per_scan.median_ms:.3f} ms median, "
+          f"{per_scan.p99_ms:.3f} ms p99 over {per_scan.samples} scans")
     return 0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plans", type=_positive_int, default=1000,
-                        help="timed plans per case (default 1000, after warm-up)")
+                        help="timed plans per planner-only case (default 1000, after "
+                             "warm-up); the whole per-scan figure times at least as many "
+                             "scans, in whole passes over the crowded sequence")
     parser.add_argument("--beams", type=_positive_int, nargs="+",
                         help="beam counts to run (default 64 360 720 1440)")
 

@@ -10,7 +10,7 @@ tests; the product runs one process per robot.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,7 +18,7 @@ import numpy as np
 from agent.params import params_from_mapping
 from agent.runtime import AgentRuntime
 from mocap_bridge.convert import FrameFilter
-from schemas.messages import LaserScan, MocapFrame, PlanInfo, Pose2D
+from schemas.messages import LaserScan, MocapFrame, PlanInfo, Pose2D, Twist2D
 from schemas.scenario import Scenario
 from sim_world.build import lidar_spec, world_from_scenario
 from sim_world.inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
@@ -28,7 +28,12 @@ from sim_world.world import World
 
 from .launcher import agent_params
 
-__all__ = ["OfflineResult", "run_offline"]
+__all__ = ["DeliveryObserver", "OfflineResult", "run_offline"]
+
+#: Told of every message an agent was handed, after it answered: the robot's id, the message
+#: (a pose or a scan), the command a pose was answered with (None for a scan) and the plan the
+#: message completed (None if none). Read-only: it must not change what the agents get.
+DeliveryObserver = Callable[[str, Pose2D | LaserScan, Twist2D | None, PlanInfo | None], None]
 
 
 @dataclass
@@ -45,7 +50,8 @@ class OfflineResult:
 
 
 def _deliver_frame(item: FrameDelivery, runtimes: Mapping[str, AgentRuntime], world: World,
-                   frames: FrameFilter) -> list[tuple[str, PlanInfo]]:
+                   frames: FrameFilter,
+                   observer: DeliveryObserver | None) -> list[tuple[str, PlanInfo]]:
     """Hand one mocap frame to the agents as the bridge would; the plans it completed."""
     plans: list[tuple[str, PlanInfo]] = []
     frame = MocapFrame(stamp=item.stamp, frame_number=item.frame_number, bodies=[])
@@ -55,8 +61,10 @@ def _deliver_frame(item: FrameDelivery, runtimes: Mapping[str, AgentRuntime], wo
         runtime = runtimes.get(name)
         if runtime is None or hidden:
             continue
-        cmd, plan = runtime.on_pose(Pose2D(stamp=item.stamp, x=float(x), y=float(y),
-                                           yaw=float(yaw)))
+        pose = Pose2D(stamp=item.stamp, x=float(x), y=float(y), yaw=float(yaw))
+        cmd, plan = runtime.on_pose(pose)
+        if observer is not None:
+            observer(name, pose, cmd, plan)
         world.set_command(name, cmd.v, cmd.omega)
         if plan is not None:
             plans.append((name, plan))
@@ -64,8 +72,12 @@ def _deliver_frame(item: FrameDelivery, runtimes: Mapping[str, AgentRuntime], wo
 
 
 def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | None = None,
-                pose_noise_std: float = 0.0, keep_trajectory: bool = False) -> OfflineResult:
-    """Run ``scenario`` to its end (all arrived or ``duration_s``) and return its metrics."""
+                pose_noise_std: float = 0.0, keep_trajectory: bool = False,
+                observer: DeliveryObserver | None = None) -> OfflineResult:
+    """Run ``scenario`` to its end (all arrived or ``duration_s``) and return its metrics.
+
+    ``observer`` (off by default) sees every pose and scan an agent was handed, with its
+    answers, in delivery order (:mod:`deploy.scan_sequence` records runs with it)."""
     started = time.perf_counter()
     rng = np.random.default_rng(scenario.seed)
     noise_rng = np.random.default_rng(scenario.seed + 1)
@@ -126,11 +138,13 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
                 for rid, plan in unadopted:  # as sim_world: plans take effect with a frame
                     world.on_plan(rid, plan)
                 unadopted.clear()
-                plans += _deliver_frame(item, runtimes, world, frames)
+                plans += _deliver_frame(item, runtimes, world, frames, observer)
                 ledger.frame(item, runtimes)
         for item in ledger.ready():
-            plan = runtimes[item.robot_id].on_scan(
-                LaserScan(stamp=item.stamp, ranges=item.ranges, **scan_fields))
+            scan = LaserScan(stamp=item.stamp, ranges=item.ranges, **scan_fields)
+            plan = runtimes[item.robot_id].on_scan(scan)
+            if observer is not None:
+                observer(item.robot_id, scan, None, plan)
             plans += [(item.robot_id, plan)] if plan is not None else []
         unadopted += plans
         for _, plan in plans:

@@ -1,8 +1,10 @@
-"""insetnav bench planner: a quick run with tiny counts; checks the JSON shape, not timings."""
+"""insetnav bench planner: a quick run with tiny counts; checks the JSON shape and that the
+whole per-scan figure is measured on the crowded sequence, not exact timings."""
 
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ import pytest
 from agent.params import NavigatorParams
 from deploy.bench_planner import baseline_static, make_scene
 from deploy.cli import main
+from deploy.scan_sequence import CROWDED
 
 
 def test_json_shape(capsys) -> None:
@@ -26,6 +29,17 @@ def test_json_shape(capsys) -> None:
         assert set(c) == keys
         assert 0 < c["median_ms"] <= c["p90_ms"] <= c["p99_ms"]
         assert c["ratio"] == c["median_ms"] / out["baseline_ms"]
+    # whole per-scan work (perception + planning) on the crowded sequence, one pass of it
+    median, p99 = out["per_scan_ms_median"], out["per_scan_ms_p99"]
+    assert math.isfinite(p99) and 0 < median <= p99
+    info = out["per_scan"]
+    assert info["scenario"] == CROWDED.scenario and info["robots"] == list(CROWDED.robots)
+    assert info["scans"] == info["samples"] == 60 and info["passes"] == 1
+    assert info["moving_beams_median"] > 10  # crowded: perception had moving beams to track
+    # 360 crowded beams through perception and planning cost more than planning 64 static
+    # beams with nothing to perceive (several times more; only the order is checked)
+    static64 = next(c for c in out["cases"] if c["beams"] == 64 and c["moving_fraction"] == 0)
+    assert median > static64["median_ms"]
 
 
 def test_scene_has_the_requested_moving_fraction_and_baseline_is_the_static_rule() -> None:
@@ -42,3 +56,14 @@ def test_scene_has_the_requested_moving_fraction_and_baseline_is_the_static_rule
 
 def test_bad_bench_option_exits_2(capsys) -> None:
     assert main(["bench", "planner", "--plans", "0"]) == 2
+
+
+def test_human_output_labels_both_figures(capsys) -> None:
+    assert main(["bench", "planner", "--plans", "3", "--beams", "64"]) == 0
+    out = capsys.readouterr().out
+    planner = next(line for line in out.splitlines() if line.startswith("planner-only"))
+    assert "no perception" in planner and "perfect per-beam velocities" in planner
+    whole = next(line for line in out.splitlines()
+                 if line.startswith("whole per-scan: perception + planning"))
+    assert "AgentRuntime.on_scan" in whole and "swap16" in whole and "60 scans" in whole
+    assert "load [" in out.splitlines()[0]
