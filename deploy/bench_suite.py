@@ -18,36 +18,25 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_from_mapping
+from sim_world.contract_types import KINDS
 
 from .bench_sim import machine_info
 from .launcher import scenario_path
 from .offline import run_offline
 
-__all__ = [
-    "POLICIES",
-    "SUITE",
-    "Case",
-    "add_arguments",
-    "at_fault",
-    "execute",
-    "load_suite",
-    "merge_runs",
-    "positive_float",
-    "positive_int",
-    "run",
-    "run_case",
-    "seed_variant",
-    "summarise",
-    "table_one",
-]
+__all__ = ["CONTRACT_COLUMNS", "POLICIES", "SUITE", "Case", "add_arguments", "at_fault",
+           "contract_by_kind", "execute", "load_suite", "merge_runs", "metrics_columns",
+           "positive_float", "positive_int", "run", "run_case", "seed_variant", "summarise",
+           "table_one"]
 
 #: the scenario suite, in the order of the tables
 SUITE = ("paper4", "paper5", "paper8", "paper10", "reshuffle5", "swap8", "swap16",
@@ -56,6 +45,8 @@ POLICIES = ("invariant_set", "decoupled")
 #: start perturbation of fixed-layout scenarios for seeds k > 0 (m, rad)
 _JITTER_M, _JITTER_RAD = 0.02, 0.1
 EXIT_USAGE = 2
+#: one column per kind of contract violation (sim_world/contract_types.py KINDS), in order
+CONTRACT_COLUMNS = tuple(f"contract_{kind}" for kind in KINDS)
 
 
 @dataclass(frozen=True)
@@ -88,41 +79,54 @@ def seed_variant(base: Scenario, k: int) -> Scenario:
     return scenario_from_mapping(data, source=f"{base.name} seed {seed}")
 
 
-def at_fault(collisions: Sequence[dict], human_ids: set[str]) -> int:
-    """Contacts a robot is to blame for: with the static map or another robot.
+def at_fault(metrics: Mapping[str, Any]) -> int:
+    """Contacts a robot is to blame for: metrics.json's ``n_robot_at_fault_collisions``.
 
-    Contacts with people are recorded but not blamed: the scripted people do not give way,
-    and the metrics do not say whether the robot was still moving at the contact.
+    sim_world/fault.py labels every contact when it starts: with a wall, an obstacle or
+    another robot always robot-at-fault; with a person only when the robot was itself
+    moving toward the person and the two were closing (else the person walked into it).
     """
-    return sum(1 for c in collisions if c["a"] not in human_ids and c["b"] not in human_ids)
+    return int(metrics["n_robot_at_fault_collisions"])
+
+
+def contract_by_kind(metrics: Mapping[str, Any]) -> dict[str, int]:
+    """:data:`CONTRACT_COLUMNS` -> count, from metrics.json's ``contract.by_kind`` (all 0
+    for a run without the monitor); they sum to ``contract_violations``."""
+    by_kind = metrics.get("contract", {}).get("by_kind", {})
+    return {f"contract_{kind}": int(by_kind.get(kind, 0)) for kind in KINDS}
+
+
+def metrics_columns(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """One run's metrics.json reduced to the columns every sweep reports (any runner)."""
+    m = metrics  # the short name of every metrics.json key below
+    robots = m["robots"]
+    reached = [r for r in robots.values() if r["reached"]]
+    return {
+        "n_robots": len(robots), "success": bool(m["success"]), "n_reached": len(reached),
+        "n_collisions": int(m["n_collisions"]), "n_at_fault": at_fault(m),
+        "n_human_at_fault": int(m.get("n_human_at_fault_collisions", 0)),
+        "makespan_s": m["makespan_s"],
+        "mean_time_to_goal_s": _mean([r["time_to_goal_s"] for r in reached]),
+        "mean_path_length_m": _mean([r["path_length_m"] for r in reached]),
+        "mean_curvature": _mean([r["mean_curvature"] for r in reached]),
+        "min_clearance_m": m["min_clearance_m"],
+        "contract_violations": int(m.get("contract_violations", 0)), **contract_by_kind(m),
+        "deadline_misses": int(m.get("planner", {}).get("deadline_misses", 0)),
+        "robots": {rid: {k: r[k] for k in ("reached", "path_length_m", "mean_curvature")}
+                   for rid, r in robots.items()},
+    }
 
 
 def run_case(case: Case) -> dict:
     """Run one case to its end; its metrics reduced to the suite's columns."""
     scenario = case.scenario
     result = run_offline(scenario, params_override={"policy": case.policy})
-    m = result.metrics
-    robots = m["robots"]
-    reached = [r for r in robots.values() if r["reached"]]
-    humans = {h.id for h in scenario.humans}
     return {
         "scenario": scenario.name, "policy": case.policy, "seed": scenario.seed,
-        "seed_index": case.seed_index, "n_robots": len(robots), "n_humans": len(humans),
-        "success": bool(m["success"]), "n_reached": len(reached),
-        "n_collisions": int(m["n_collisions"]),
-        "n_at_fault": at_fault(m["collisions"], humans),
-        "makespan_s": m["makespan_s"],
-        "mean_time_to_goal_s": _mean([r["time_to_goal_s"] for r in reached]),
-        "mean_path_length_m": _mean([r["path_length_m"] for r in reached]),
-        "mean_curvature": _mean([r["mean_curvature"] for r in reached]),
-        "min_clearance_m": m["min_clearance_m"],
-        "statuses": result.statuses,
-        "contract_violations": int(m.get("contract_violations", 0)),
-        "rejected": result.rejected,
-        "faults": result.faults,
+        "seed_index": case.seed_index, "n_humans": len(scenario.humans),
+        **metrics_columns(result.metrics),
+        "statuses": result.statuses, "rejected": result.rejected, "faults": result.faults,
         "compute_ms": [round(x, 4) for x in result.compute_ms],
-        "robots": {rid: {k: r[k] for k in ("reached", "path_length_m", "mean_curvature")}
-                   for rid, r in robots.items()},
         "wall_s": result.wall_s,
     }
 
@@ -150,7 +154,11 @@ def summarise(runs: Sequence[dict]) -> list[dict]:
             "reached_rate": sum(r["n_reached"] for r in rs) / sum(r["n_robots"] for r in rs),
             "collisions": sum(r["n_collisions"] for r in rs),
             "at_fault": sum(r["n_at_fault"] for r in rs),
+            "human_at_fault": sum(r.get("n_human_at_fault", 0) for r in rs),
             "contract_violations": sum(r.get("contract_violations", 0) for r in rs),
+            # runs of an older suite.json have no per-kind counts: None, not a false 0
+            **{c: (sum(r[c] for r in rs) if all(c in r for r in rs) else None)
+               for c in CONTRACT_COLUMNS},
             "makespan_s": _mean([r["makespan_s"] for r in rs]),
             "mean_time_to_goal_s": _mean([r["mean_time_to_goal_s"] for r in rs]),
             "mean_path_length_m": _mean([r["mean_path_length_m"] for r in rs]),
@@ -206,24 +214,29 @@ def render_markdown(summary: Sequence[dict], table1: Sequence[dict], config: dic
         "--lockstep`. Seed k is the file's seed + k; random scenarios draw new starts and "
         "goals, fixed ones jitter their starts (2 cm, 0.1 rad) for k > 0.", "",
         "Success: every robot reached its goal without any contact. Collisions are "
-        "contacts summed over the runs; at fault: with a wall/obstacle or another robot "
-        "(contacts with people are not blamed). Contract violations: events of the runtime "
-        "safety monitor (sim_world/contract.py). Makespan over fully successful runs, time to "
+        "contacts summed over the runs; at fault: robot-at-fault contacts as metrics.json "
+        "counts them (`n_robot_at_fault_collisions`, sim_world/fault.py: every contact with "
+        "a wall, obstacle or robot, and a contact with a person when the robot was moving "
+        "toward them and closing; the rest of the contacts with people are the person's). "
+        "Contract violations: events of the runtime safety monitor (sim_world/contract.py), "
+        "then by kind: left set, body entered, static overlap, moved while holding (they "
+        "sum to the total). Makespan over fully successful runs, time to "
         "goal / path length / curvature over the robots that arrived (curvature: Menger, "
         "1 cm samples, averaged over path length, 1/m). Clearance: the worst over the runs. "
         "Planner: compute time per plan pooled over the runs (ms).", "",
         "| scenario | policy | runs | success | reached | coll. | at fault | contract viol. "
-        "| makespan s "
+        "| left set | body entered | static overlap | moved holding | makespan s "
         "| time to goal s | path m | curvature | min clear. m | plan ms p50 | p99 "
         "| stalled plans |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|" + "---|" * 20,
     ]
     for r in summary:
         lines.append(
             f"| {r['scenario']} | {r['policy']} | {r['runs']} | {r['success_rate']:.0%} "
             f"| {r['reached_rate']:.0%} | {r['collisions']} | {r['at_fault']} "
             f"| {r.get('contract_violations', 0)} "
-            f"| {_f(r['makespan_s'], '.1f')} | {_f(r['mean_time_to_goal_s'], '.1f')} "
+            + "".join(f"| {_f(r.get(c), 'd')} " for c in CONTRACT_COLUMNS)
+            + f"| {_f(r['makespan_s'], '.1f')} | {_f(r['mean_time_to_goal_s'], '.1f')} "
             f"| {_f(r['mean_path_length_m'], '.2f')} | {_f(r['mean_curvature'], '.2f')} "
             f"| {_f(r['min_clearance_m'], '.3f')} | {_f(r['compute_ms_median'], '.2f')} "
             f"| {_f(r['compute_ms_p99'], '.2f')} | {r['stalled_plan_fraction']:.1%} |")

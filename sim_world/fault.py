@@ -4,8 +4,8 @@ A contact between a robot and a person is **robot-at-fault** when, at the instan
 the robot was itself moving toward the person (its own velocity has a component of more than
 ``approach_eps`` m/s along the centre line) *and* the two were closing (relative velocity
 along the centre line > 0). Otherwise the person walked into a robot that was standing or
-moving away: **human-at-fault**. The paper counts collisions the same way in its human
-experiments: a robot that stops or backs off cannot avoid a person who runs into it.
+moving away: **human-at-fault** (a robot that stops or backs off cannot avoid a person who
+runs into it).
 
 Contacts without a person (robot-robot, robot-wall) are robot-at-fault by definition: the
 map does not move, and every robot is ours.

@@ -1,4 +1,5 @@
-"""insetnav bench faults: the fault table's rows, its JSON, and bad input on a real session."""
+"""insetnav bench faults: the fault table's rows, its JSON, the real-time runs through
+``insetnav up`` and bad input on a real session."""
 
 from __future__ import annotations
 
@@ -11,11 +12,14 @@ import numpy as np
 import pytest
 
 from deploy.bench_bad_input import bad_payloads
-from deploy.bench_faults import LEVELS, fault_rows
+from deploy.bench_faults import LEVELS, fault_rows, realtime_argv, realtime_cases
+from deploy.bench_suite import CONTRACT_COLUMNS
+from deploy.cli import main
 from schemas.codec import decode
 from schemas.errors import DecodeError
-from schemas.faults import faults_from_mapping
+from schemas.faults import faults_from_mapping, load_faults
 from schemas.messages import LaserScan, Pose2D
+from schemas.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -57,6 +61,61 @@ def test_rows_sum_runs_per_scenario_kind_and_level():
     assert (loss["success"], loss["collisions"], loss["contract_violations"]) == (1, 2, 4)
     assert loss["makespan_s_median"] == 12.0 and loss["min_clearance_m"] == -0.1
     assert loss["rejected"] == {"scan/x": 3, "pose/y": 4}
+    assert all(r["runner"] == "lockstep" and r["incomplete"] == 0 for r in rows)
+    # runs without per-kind counts (older journals): unknown, not a false 0
+    assert all(loss[c] is None for c in CONTRACT_COLUMNS)
+
+
+def _run(kinds: dict[str, int], **extra) -> dict:
+    return {"scenario": "swap8", "success": True, "n_collisions": 1, "n_at_fault": 1,
+            "contract_violations": sum(kinds.values()), "makespan_s": 60.0,
+            "min_clearance_m": 0.1, "deadline_misses": 2, "rejected": {"total": 3},
+            **{f"contract_{k}": n for k, n in kinds.items()}, **extra}
+
+
+def test_rows_count_contract_kinds_and_keep_runners_and_incomplete_runs_apart():
+    kinds_a = {"left_set": 1, "body_entered": 4, "static_overlap": 0, "moved_while_holding": 2}
+    kinds_b = {"left_set": 0, "body_entered": 3, "static_overlap": 1, "moved_while_holding": 0}
+    tagged = [("scan_loss", "50%", _run(kinds_a)),
+              ("scan_loss", "50%", _run(kinds_a, runner="realtime")),
+              ("scan_loss", "50%", _run(kinds_b, runner="realtime")),
+              ("scan_loss", "50%", {"scenario": "swap8", "runner": "realtime",
+                                    "complete": False})]
+    lock, real = fault_rows(tagged)
+    assert (lock["runner"], lock["runs"], real["runner"], real["runs"]) == (
+        "lockstep", 1, "realtime", 3)
+    assert real["incomplete"] == 1 and real["success"] == 2 and real["at_fault"] == 2
+    assert [real[c] for c in CONTRACT_COLUMNS] == [1, 7, 1, 2]
+    for row in (lock, real):
+        assert sum(row[c] for c in CONTRACT_COLUMNS) == row["contract_violations"]
+    assert real["deadline_misses"] == 4 and real["rejected"] == {"total": 6}
+
+
+def test_realtime_cases_take_the_chosen_levels_and_write_what_up_runs(tmp_path: Path):
+    cases = realtime_cases(["swap8"], ["scan_loss", "pose_delay"], [3], 1, duration_s=30.0)
+    assert [(c.kind, c.level, c.label) for c in cases] == [
+        ("none", 0, "-"), ("scan_loss", 3, "50%"), ("pose_delay", 3, "200+100 ms")]
+    assert len(realtime_cases(["swap8"], list(LEVELS), [1, 2, 3, 3], 2)) == 2 * (1 + 33)
+    for case in cases:
+        argv = realtime_argv(case, tmp_path / case.slug, 7999)
+        assert argv[argv.index("up") + 2:argv.index("up") + 4] == ["--headless", "--no-record"]
+        assert argv[argv.index("--port") + 1] == "7999"
+        written = load_scenario(tmp_path / case.slug / "scenario.toml")
+        assert not written.lockstep and written.duration_s == 30.0
+        assert not written.faults.active()
+        assert [r.start for r in written.robots] == [r.start for r in case.scenario.robots]
+        if case.kind == "none":
+            assert "--faults" not in argv
+        else:
+            faults = load_faults(argv[argv.index("--faults") + 1])
+            assert faults == faults_from_mapping(case.table) and faults.active()
+
+
+def test_bad_realtime_options_exit_2(tmp_path: Path, capsys):
+    out = ["--out", str(tmp_path)]
+    assert main(["bench", "faults", "--realtime-levels", "4", *out]) == 2
+    assert main(["bench", "faults", "--realtime-scenarios", "no_such_scene", *out]) == 2
+    assert main(["bench", "faults", "--realtime-duration", "0", *out]) == 2
 
 
 def test_bad_payloads_are_refused_by_the_decoder_except_the_semantic_ones():
@@ -79,12 +138,24 @@ def test_bench_faults_table_and_bad_input_on_a_real_session(tmp_path: Path):
     result = subprocess.run(
         [sys.executable, "-m", "deploy.cli", "bench", "faults", "--scenarios", str(scenario),
          "--kinds", "scan_loss", "--seeds", "1", "--repeats", "2",
+         "--realtime-scenarios", str(scenario), "--realtime-levels", "1",
+         "--realtime-duration", "8",
          "--bad-input-scenario", str(scenario), "--out", str(out), "--json"],
-        cwd=REPO, capture_output=True, text=True, timeout=400)
+        cwd=REPO, capture_output=True, text=True, timeout=500)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     doc = json.loads(result.stdout)
-    assert [(r["fault"], r["level"]) for r in doc["rows"]] == [
-        ("none", "-"), ("scan_loss", "10%"), ("scan_loss", "30%"), ("scan_loss", "50%")]
+    assert [(r["runner"], r["fault"], r["level"]) for r in doc["rows"]] == [
+        ("lockstep", "none", "-"), ("lockstep", "scan_loss", "10%"),
+        ("lockstep", "scan_loss", "30%"), ("lockstep", "scan_loss", "50%"),
+        ("realtime", "none", "-"), ("realtime", "scan_loss", "10%")]
+    for row in doc["rows"]:
+        assert row["incomplete"] == 0, row  # every real-time run left its metrics.json
+        assert sum(row[c] for c in CONTRACT_COLUMNS) == row["contract_violations"]
+    # the real-time runs are real: one insetnav up each, with its own run folder and faults
+    rt = out / "realtime" / "tiny-scan_loss-L1-s0"
+    assert (rt / "run" / "metrics.json").exists() and (rt / "run" / "logs").is_dir()
+    assert load_faults(rt / "faults.toml").scan.loss == 0.1
+    assert not (out / "realtime" / "tiny-none-L0-s0" / "faults.toml").exists()
     bad = doc["bad_input"]
     assert bad["alive_throughout"] and bad["collisions"] == 0
     by_input = {(r["process"], r["input"]): r for r in bad["rows"]}

@@ -12,10 +12,20 @@ import pytest
 
 from agent.params import load_params
 from deploy import launcher
-from deploy.bench_suite import at_fault, seed_variant, table_one
+from deploy.bench_suite import (
+    CONTRACT_COLUMNS,
+    Case,
+    at_fault,
+    metrics_columns,
+    run_case,
+    seed_variant,
+    summarise,
+    table_one,
+)
 from deploy.bench_swap import parse_sizes, swap_rows
 from deploy.cli import build_parser, main
-from schemas.scenario import load_scenario
+from schemas.scenario import load_scenario, scenario_from_mapping
+from sim_world.build import world_from_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
@@ -33,8 +43,11 @@ def test_tiny_suite_writes_both_files_with_every_column(tmp_path: Path, capsys) 
         ("paper4", "invariant_set"), ("paper4", "decoupled")]
     keys = {"success_rate", "collisions", "at_fault", "makespan_s", "mean_time_to_goal_s",
             "mean_path_length_m", "mean_curvature", "min_clearance_m", "compute_ms_median",
-            "compute_ms_p99", "runs", "reached_rate"}
+            "compute_ms_p99", "runs", "reached_rate", "human_at_fault", "contract_violations",
+            *CONTRACT_COLUMNS}
     assert all(keys <= set(s) for s in doc["summary"])
+    for s in doc["summary"]:
+        assert sum(s[c] for c in CONTRACT_COLUMNS) == s["contract_violations"]
     assert all(s["runs"] == 2 for s in doc["summary"])
     # Table I: one row per agent of each seed, both policies side by side
     assert len(doc["table1"]) == 2 * 4
@@ -45,6 +58,8 @@ def test_tiny_suite_writes_both_files_with_every_column(tmp_path: Path, capsys) 
     md = (out / "suite.md").read_text()
     assert "| paper4 | invariant_set | 2 |" in md and "| paper4 | decoupled | 2 |" in md
     assert "Table I" in md and "in-process" in md
+    assert "| contract viol. | left set | body entered | static overlap | moved holding |" in md
+    assert "n_robot_at_fault_collisions" in md
     # the journal of finished runs renders the same tables (a sweep cut short keeps its runs)
     journal = (out / "runs.jsonl").read_text().splitlines()
     assert len(journal) == 4
@@ -90,11 +105,45 @@ def test_random_scenarios_redraw_and_fixed_ones_jitter_their_starts() -> None:
     assert seed_variant(crossing, 2) == moved  # from the seed, reproducibly
 
 
-def test_only_contacts_without_people_are_blamed_on_robots() -> None:
-    contacts = [{"a": "r1", "b": "r2"}, {"a": "r1", "b": "static"}, {"a": "r3", "b": "h1"},
-                {"a": "h2", "b": "r1"}]
-    assert at_fault(contacts, {"h1", "h2"}) == 2
-    assert at_fault(contacts, set()) == 4
+def test_at_fault_is_the_robot_at_fault_count_of_a_run_with_one_of_each() -> None:
+    """A tiny world: r1 drives into a person walking slowly ahead of it (the robot's
+    fault), a person walks into r2 standing still (the person's): at fault is 1."""
+    scenario = scenario_from_mapping({
+        "name": "blame", "seed": 0, "duration_s": 20,
+        "world": {"bounds": [-4, -4, 4, 4], "walls": False},
+        "robots": [{"id": "r1", "start": [-2.0, 0.0, 0.0], "goal": [3.0, 0.0]},
+                   {"id": "r2", "start": [2.0, 2.0, 0.0], "goal": [3.0, 3.0]}],
+        "humans": [
+            {"id": "h1", "speed": 0.05, "waypoints": [[-1.3, 0.0], [3.0, 0.0]], "loop": False},
+            {"id": "h2", "speed": 0.5, "waypoints": [[2.0, 3.5], [2.0, -3.0]], "loop": False}],
+    }, source="test")
+    world = world_from_scenario(scenario, np.random.default_rng(0))
+    for _ in range(400):  # 4 s: both contacts start at 2.3 s
+        world.set_command("r1", 0.2, 0.0)
+        world.step()
+    metrics = world.report(planner={}, messages={})
+    assert sorted((c["a"], c["b"]) for c in metrics["collisions"]) == [("r1", "h1"),
+                                                                       ("r2", "h2")]
+    assert at_fault(metrics) == 1  # not 0 (every contact with a person excused), not 2
+    cols = metrics_columns(metrics)
+    assert (cols["n_collisions"], cols["n_at_fault"], cols["n_human_at_fault"]) == (2, 1, 1)
+
+
+def test_contract_kinds_of_a_run_sum_to_its_violations() -> None:
+    """A person crosses a robot's path at 1 m/s: its invariant sets are entered."""
+    scenario = scenario_from_mapping({
+        "name": "crossed", "seed": 1, "duration_s": 10, "world": {"bounds": [-2, -2, 2, 2]},
+        "sim": {"contract_tolerance_m": 0.0},
+        "robots": [{"id": "r1", "start": [-1.0, 0.0, 0.0], "goal": [1.0, 0.0]}],
+        "humans": [{"id": "h1", "speed": 1.0, "waypoints": [[0.0, -1.5], [0.0, 1.5]]}],
+    }, source="test")
+    run = run_case(Case(scenario, "invariant_set", 0))
+    assert run["contract_violations"] > 0
+    assert run["contract_body_entered"] > 0
+    assert sum(run[c] for c in CONTRACT_COLUMNS) == run["contract_violations"]
+    (row,) = summarise([run, {**run, "seed": 2}])
+    assert row["contract_violations"] == 2 * run["contract_violations"]
+    assert sum(row[c] for c in CONTRACT_COLUMNS) == row["contract_violations"]
 
 
 def _run(policy: str, seed: int, n: int, reached: int, contacts: int = 0,
@@ -174,5 +223,8 @@ def test_merge_lets_a_later_sweep_replace_runs_and_renders_both_policies(tmp_pat
     assert len(doc["runs"]) == 2
     dec = next(s for s in doc["summary"] if s["policy"] == "decoupled")
     assert dec["success_rate"] == 1.0  # the later sweep's run
+    # runs written before the per-kind columns: unknown, not zero
+    assert all(dec[c] is None for c in CONTRACT_COLUMNS)
+    assert "| – | – | – | – |" in (out / "suite.md").read_text()
     assert doc["config"]["command"] == "a; b"
     assert main(["bench", "suite", "--merge", str(tmp_path / "missing.json")]) == 2
