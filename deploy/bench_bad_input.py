@@ -6,8 +6,10 @@ scenario on loopback; a client puts, on each key in turn, every kind of bad payl
 receiving process's status (AgentStatus for the agent, ProcessStatus for sim_world and
 mocap_bridge) and reports what it counted, by reason. A bad message overwritten on the wire
 by a newer one before the process read it is never decoded (inputs are newest-only by
-design), so counted <= sent; every counted one was dropped without effect. The run must still
-finish without collision, and every process must still be alive.
+design), so counted <= sent; every counted one was dropped without effect. The scenario runs
+as a patrol with a long ``duration_s`` so that the session is still live when the last key is
+tried (robots that arrived would end it early); it is stopped with SIGINT at the end, must have
+had no collision, and every process must have been alive throughout.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 
 import msgpack
 import numpy as np
+import tomli_w
 import zenoh
 
 from schemas.bus import Bus, Inbox
@@ -43,8 +46,10 @@ from schemas.messages import (
     ProcessStatus,
     Twist2D,
 )
+from schemas.scenario import load_scenario
 
 from .bench_crowd import free_port, wait_port
+from .launcher import scenario_path
 from .processes import insetnav_argv
 
 __all__ = ["KINDS", "bad_payloads", "run_bad_input"]
@@ -52,6 +57,11 @@ __all__ = ["KINDS", "bad_payloads", "run_bad_input"]
 KINDS = ("random_bytes", "truncated", "oversized", "wrong_shape", "wrong_type", "wrong_version",
          "nan", "absurd", "future_stamp", "past_stamp", "length_mismatch")
 _NS = "badinput"
+#: s the session may run: far more than sending and settling every key takes under load
+_SESSION_S = 600.0
+#: s between two bad messages on an agent's key: its loop wakes on each, but a plan or a
+#: loaded core can hold it for a while, and a message overwritten before it is read is lost
+_AGENT_SPACING_S = 0.03
 
 
 def _pack(obj: object) -> bytes:
@@ -126,11 +136,18 @@ class _Statuses:
                 self.rejected[item.name] = Counter(item.msg.rejected)
                 self.seen[item.name] += 1
 
-    def settle(self, wait_s: float) -> dict[str, Counter[str]]:
-        deadline = time.monotonic() + wait_s
-        while (left := deadline - time.monotonic()) > 0:
-            self.poll(left)
-        return {p: Counter(c) for p, c in self.rejected.items()}
+    def settle(self, quiet_s: float, max_s: float = 60.0) -> dict[str, Counter[str]]:
+        """The counts once no process's changed for ``quiet_s`` (statuses come at 1 Hz; a
+        loaded machine works through a backlog late), or after ``max_s``."""
+        deadline = time.monotonic() + max_s
+        snapshot = {p: Counter(c) for p, c in self.rejected.items()}
+        quiet_until = time.monotonic() + quiet_s
+        while (now := time.monotonic()) < min(deadline, quiet_until):
+            self.poll(min(deadline, quiet_until) - now)
+            current = {p: Counter(c) for p, c in self.rejected.items()}
+            if current != snapshot:
+                snapshot, quiet_until = current, time.monotonic() + quiet_s
+        return snapshot
 
 
 def run_bad_input(scenario: str, repeats: int, seed: int = 0) -> dict:
@@ -138,8 +155,16 @@ def run_bad_input(scenario: str, repeats: int, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     port = free_port()
     out = Path(tempfile.mkdtemp(prefix="insetnav-badinput-"))
+    base = load_scenario(scenario_path(scenario))
+    live = base.model_copy(update={
+        "duration_s": max(base.duration_s, _SESSION_S),
+        "sim": base.sim.model_copy(update={"patrol": True})})
+    data = live.model_dump(mode="json", exclude_none=True)
+    data.pop("generate", None)  # robots are already expanded
+    scenario_file = out / "scenario.toml"
+    scenario_file.write_text(tomli_w.dumps(data))
     launcher = subprocess.Popen(
-        insetnav_argv("up", scenario, "--headless", "--no-record", "--port", str(port),
+        insetnav_argv("up", str(scenario_file), "--headless", "--no-record", "--port", str(port),
                       "--namespace", _NS, "--out", str(out / "run")),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rows: list[dict] = []
@@ -160,10 +185,13 @@ def run_bad_input(scenario: str, repeats: int, seed: int = 0) -> dict:
             for process, name, key_of, valid, other in _valid_inputs():
                 payloads = bad_payloads(valid, other, rng)
                 key = key_of(keys)
+                # an agent's inboxes are newest-only: a message overwritten before the agent
+                # reads it is never counted, so the agent's keys get the time to read each
+                spacing_s = _AGENT_SPACING_S if process == "agent" else 0.004
                 for _ in range(repeats):
                     for data in payloads.values():
                         session.put(key, data)
-                        time.sleep(0.004)
+                        time.sleep(spacing_s)
                 after = statuses.settle(2.5)
                 counted = {reason.split("/", 1)[1]: n - before[process][reason]
                            for reason, n in after[process].items()
