@@ -74,7 +74,7 @@ class NavigatorParams(BaseModel):
     max_invalid_fraction: float = Field(0.5, ge=0.0, lt=1.0, allow_inf_nan=False)
     # Right-of-way rule: when the goal ray is blocked closer than yield_distance_m, aim
     # yield_angle_deg to the right of the goal (0 disables it). 45 deg / 0.6 m resolved
-    # every circle swap and crossing in the ready scenarios (deploy/offline.py sweeps);
+    # every circle swap and crossing in the ready scenarios (deploy/run/offline.py sweeps);
     # without it swap8 and swap16 jam at the centre.
     yield_angle_deg: float = Field(45.0, ge=0.0, lt=90.0, allow_inf_nan=False)
     yield_distance_m: float = Field(0.6, gt=0.0, allow_inf_nan=False)

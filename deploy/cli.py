@@ -26,22 +26,22 @@ __all__ = ["COMMANDS", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "main"]
 
 #: subcommand -> module that registers it
 COMMANDS: dict[str, str] = {
-    "up": "deploy.launcher",
+    "up": "deploy.run.launcher",
     "agent": "agent.node",
     "sim": "sim_world.node",
     "mocap": "mocap_bridge.node",
-    "router": "deploy.router",
-    "goal": "deploy.operator",
-    "stop": "deploy.operator",
-    "status": "deploy.operator",
-    "plan": "deploy.plan_cmd",
-    "bench": "deploy.bench",
-    "ros2-bridge": "deploy.ros2_bridge",
-    "lab-config": "deploy.lab_config",
-    "human": "sim_world.human_node",
-    "record": "deploy.recorder",
-    "viz": "deploy.viz",
-    "report": "deploy.report",
+    "router": "deploy.run.router",
+    "goal": "deploy.run.operator",
+    "stop": "deploy.run.operator",
+    "status": "deploy.run.operator",
+    "plan": "deploy.run.plan_cmd",
+    "bench": "deploy.bench.command",
+    "ros2-bridge": "deploy.lab.ros2_bridge",
+    "lab-config": "deploy.lab.config",
+    "human": "sim_world.people.human_node",
+    "record": "deploy.record.recorder",
+    "viz": "deploy.record.viz",
+    "report": "deploy.record.report",
 }
 
 #: exit code for bad arguments, scenario or config files (nothing was started)

@@ -184,7 +184,7 @@ class SimConfig(_Config):
     lockstep_timeout_s: Positive = 2.0
     state_hz: Positive = 20.0
     human_v_max: Positive = 1.2
-    #: m: the runtime contract monitor reports violations deeper than this (sim_world/contract.py)
+    #: m: the runtime contract monitor reports violations deeper than this (sim_world/monitor)
     contract_tolerance_m: NonNeg = 0.02
     patrol: bool = False
 

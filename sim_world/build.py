@@ -7,13 +7,12 @@ import math
 import numpy as np
 
 from schemas.scenario import CircleObstacle, HumanConfig, Scenario
-
-from .contract import ContractMonitor
-from .errors import WorldConfigError
-from .geometry import make_static_map
-from .humans import WaypointWalker
-from .lidar import LidarSpec
-from .world import BodySpec, World
+from sim_world.errors import WorldConfigError
+from sim_world.geometry import make_static_map
+from sim_world.lidar.spec import LidarSpec
+from sim_world.monitor.contract import ContractMonitor
+from sim_world.people.walkers import WaypointWalker
+from sim_world.world import BodySpec, World
 
 __all__ = ["HUMAN_W_MAX", "human_spec", "lidar_spec", "world_from_scenario"]
 

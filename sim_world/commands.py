@@ -12,11 +12,10 @@ from collections.abc import Callable
 from schemas.bus import RateLimitedLog, Received
 from schemas.keys import KeySpace
 from schemas.messages import EStop, PlanInfo, Twist2D
-
-from .errors import SimError, UnknownBodyError
-from .people import People
-from .scan_answers import ScanAnswers
-from .world import World
+from sim_world.errors import SimError, UnknownBodyError
+from sim_world.monitor.scan_answers import ScanAnswers
+from sim_world.people.membership import People
+from sim_world.world import World
 
 __all__ = ["ABSURD_COMMAND_FACTOR", "CommandGate"]
 

@@ -22,8 +22,7 @@ import numpy as np
 
 from schemas.faults import FaultConfig
 from schemas.scenario import Scenario
-
-from .errors import InvalidInputError
+from sim_world.errors import InvalidInputError
 
 __all__ = ["FaultInjector", "FrameDelivery", "ScanDelivery", "fault_seed"]
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from .inject import FrameDelivery, ScanDelivery
+from sim_world.inject import FrameDelivery, ScanDelivery
 
 __all__ = ["AnswerLedger"]
 

@@ -5,7 +5,7 @@ bodies on ``NS/mocap/frame``, ground truth on ``NS/sim/state``, events and a
 clock; applies ``NS/robot/*/cmd_vel`` and ``NS/human/*/cmd_vel``.
 
 People join and leave through liveliness tokens ``NS/alive/human/ID`` (see
-:mod:`sim_world.people`). Human commands apply as they arrive, also in lockstep
+:mod:`sim_world.people.membership`). Human commands apply as they arrive, also in lockstep
 (people do not answer the lockstep).
 
 E-stops: ``NS/estop`` and ``NS/robot/ID/estop`` (latched) zero the robots' commands at once
@@ -47,16 +47,15 @@ from schemas.messages import (
     Twist2D,
 )
 from schemas.scenario import Scenario, ScenarioError, load_scenario
-
-from .build import lidar_spec, world_from_scenario
-from .commands import CommandGate
-from .inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
-from .ledger import AnswerLedger
-from .metrics import is_planner_call, planner_compute
-from .outputs import SimOutputs
-from .people import Liveness, People
-from .scan_answers import ScanAnswers
-from .world import World
+from sim_world.build import lidar_spec, world_from_scenario
+from sim_world.commands import CommandGate
+from sim_world.inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
+from sim_world.ledger import AnswerLedger
+from sim_world.monitor.metrics import is_planner_call, planner_compute
+from sim_world.monitor.scan_answers import ScanAnswers
+from sim_world.outputs import SimOutputs
+from sim_world.people.membership import Liveness, People
+from sim_world.world import World
 
 __all__ = ["main", "register", "run"]
 

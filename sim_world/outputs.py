@@ -2,7 +2,7 @@
 
 One :class:`SimOutputs` per process owns the publishers, turns deliveries and world snapshots
 into messages, and streams ``trajectories.csv`` and ``scan_answers.csv`` (what became of
-every scan, :mod:`sim_world.scan_answers`) as the run goes (a long patrol or soak run must
+every scan, :mod:`sim_world.monitor.scan_answers`) as the run goes (a long patrol or soak run must
 not grow in memory).
 """
 
@@ -24,11 +24,10 @@ from schemas.messages import (
     WorldState,
 )
 from schemas.scenario import Scenario
-
-from .build import lidar_spec
-from .inject import Delivery, FrameDelivery
-from .scan_answers import CSV_HEADER, ScanOutcome, csv_line
-from .world import World
+from sim_world.build import lidar_spec
+from sim_world.inject import Delivery, FrameDelivery
+from sim_world.monitor.scan_answers import CSV_HEADER, ScanOutcome, csv_line
+from sim_world.world import World
 
 __all__ = ["SimOutputs"]
 

@@ -2,7 +2,7 @@
 
 Robots and teleoperated humans are unicycles driven by their last command (zeroed once it is
 older than the command timeout); scripted humans walk their waypoints blindly, social humans
-walk them under the social force model (:mod:`sim_world.social`), reacting to each other,
+walk them under the social force model (:mod:`sim_world.people.social`), reacting to each other,
 to every other body and to the static map. Sim time is
 ``step_index * dt`` (no accumulated rounding), so seeded runs reproduce exactly.
 """
@@ -16,15 +16,16 @@ from typing import Literal
 
 import numpy as np
 
-from sim_world.contract import ContractMonitor
-from sim_world.contract import PlanLike as ContractPlan
 from sim_world.errors import DuplicateBodyError, SimError, UnknownBodyError, WorldConfigError
 from sim_world.geometry import StaticMap, disc_clearance_to_map, free_spawn_pose
-from sim_world.humans import WaypointWalker, waypoint_velocity
-from sim_world.lidar import LidarSpec, ScanGeometry, cast_scans
-from sim_world.metrics import CollisionEvent, MetricsAccumulator
+from sim_world.lidar.cast import cast_scans
+from sim_world.lidar.spec import LidarSpec, ScanGeometry
+from sim_world.monitor.contract import ContractMonitor
+from sim_world.monitor.contract import PlanLike as ContractPlan
+from sim_world.monitor.metrics import CollisionEvent, MetricsAccumulator
+from sim_world.people.social import Discs, make_social_force
+from sim_world.people.walkers import WaypointWalker, waypoint_velocity
 from sim_world.physics import unicycle_kernel, wrap_angle
-from sim_world.social import Discs, make_social_force
 
 __all__ = ["BodySpec", "World", "WorldSnapshot"]
 

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from deploy.bench_crowd import proc_sample, role_of
+from deploy.bench.crowd import proc_sample, role_of
 from deploy.cli import main
 
 
@@ -78,8 +78,8 @@ def test_role_of_children() -> None:
 
 
 def test_end_to_end_counts_window_the_run_folder(tmp_path) -> None:
-    from deploy.bench_crowd import _end_to_end
-    from sim_world.scan_answers import CSV_HEADER, ScanOutcome, csv_line
+    from deploy.bench.crowd import _end_to_end
+    from sim_world.monitor.scan_answers import CSV_HEADER, ScanOutcome, csv_line
 
     rows = [
         ScanOutcome("r1", 1.0, 0.2, 1.05, "on_time"),     # in the warm-up: left out

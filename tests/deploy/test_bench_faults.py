@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.bench_bad_input import bad_payloads
-from deploy.bench_faults import LEVELS, fault_rows, realtime_argv, realtime_cases
-from deploy.bench_suite import CONTRACT_COLUMNS
+from deploy.bench.bad_input import bad_payloads
+from deploy.bench.faults import LEVELS, fault_rows, realtime_argv, realtime_cases
+from deploy.bench.suite import CONTRACT_COLUMNS
 from deploy.cli import main
 from schemas.codec import decode
 from schemas.errors import DecodeError

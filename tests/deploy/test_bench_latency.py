@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from deploy.bench_latency import synthetic_scan
+from deploy.bench.latency import synthetic_scan
 from deploy.cli import main
 from schemas.codec import decode, encode
 from schemas.messages import LaserScan

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from deploy.bench_pi import (
+from deploy.bench.pi import (
     PI_ASSUMPTIONS,
     Window,
     agent_session,
@@ -16,7 +16,7 @@ from deploy.bench_pi import (
     replay_to_agent,
     summarise,
 )
-from deploy.scan_sequence import CROWDED, build_sequence
+from deploy.bench.scan_sequence import CROWDED, build_sequence
 from schemas.messages import LaserScan
 
 

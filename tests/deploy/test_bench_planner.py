@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from agent.params import NavigatorParams
-from deploy.bench_planner import baseline_static, make_scene
+from deploy.bench.planner import baseline_static, make_scene
+from deploy.bench.scan_sequence import CROWDED
 from deploy.cli import main
-from deploy.scan_sequence import CROWDED
 
 
 def test_json_shape(capsys) -> None:

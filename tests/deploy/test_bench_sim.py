@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from deploy.bench_sim import PEAK_RADIUS_M, bench_plans, peak_layout, peak_scenario
+from deploy.bench.sim import PEAK_RADIUS_M, bench_plans, peak_layout, peak_scenario
 from deploy.cli import main
 from sim_world.build import world_from_scenario
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from deploy.bench_crowd import ProcSample
-from deploy.bench_soak import growth_pct, soak_scenario, window_stats
+from deploy.bench.crowd import ProcSample
+from deploy.bench.soak import growth_pct, soak_scenario, window_stats
 from deploy.cli import main
 from schemas.errors import ScenarioError
 from schemas.scenario import load_scenario

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from agent.params import load_params
-from deploy import launcher
-from deploy.bench_suite import (
+from deploy.bench.suite import (
     CONTRACT_COLUMNS,
     Case,
     at_fault,
@@ -22,8 +21,9 @@ from deploy.bench_suite import (
     summarise,
     table_one,
 )
-from deploy.bench_swap import parse_sizes, swap_rows
+from deploy.bench.swap import parse_sizes, swap_rows
 from deploy.cli import build_parser, main
+from deploy.run import launcher
 from schemas.scenario import load_scenario, scenario_from_mapping
 from sim_world.build import world_from_scenario
 

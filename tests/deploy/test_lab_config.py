@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 
 from deploy.cli import main as cli_main
 from deploy.errors import LabConfigError
-from deploy.lab_acl import ROLE_TOOLS, access_control, lab_principals
-from deploy.lab_config import LabLayout, write_lab
+from deploy.lab.acl import ROLE_TOOLS, access_control, lab_principals
+from deploy.lab.config import LabLayout, write_lab
 from schemas.keys import ROBOT_TOPICS, KeySpace
 
 REPO = Path(__file__).resolve().parents[2]

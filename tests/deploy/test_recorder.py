@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from deploy import scene
-from deploy.recorder import SceneLogger, json_schema
+from deploy.record import scene
+from deploy.record.recorder import SceneLogger, json_schema
 from schemas.keys import KeySpace
 from schemas.messages import (
     MESSAGE_TYPES,

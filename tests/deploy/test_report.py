@@ -11,9 +11,9 @@ import foxglove
 import numpy as np
 import pytest
 
-from deploy.figures import FIGURES, snapshot_times
-from deploy.recorder import SCENARIO_ATTACHMENT, SceneLogger
-from deploy.report import ReportError, report_run
+from deploy.record.figures import FIGURES, snapshot_times
+from deploy.record.recorder import SCENARIO_ATTACHMENT, SceneLogger
+from deploy.record.report import ReportError, report_run
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, BodyState, PlanInfo, WorldState
 

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
 
 from deploy.errors import Ros2BridgeError, Ros2DecodeError
-from deploy.ros2_bridge import BridgeSettings, CommandGate, ros_keys
-from deploy.ros2_msgs import (
+from deploy.lab.ros2_bridge import BridgeSettings, CommandGate, ros_keys
+from deploy.lab.ros2_msgs import (
     Mount,
     SensorLimits,
     make_cmd_encoder,

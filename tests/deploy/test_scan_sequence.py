@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from deploy.scan_sequence import (
+from deploy.bench.scan_sequence import (
     CROWDED,
     ScanSequence,
     SequenceSpec,

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from deploy.router import router_config
+from deploy.run.router import router_config
 from schemas.connect import ConnectOptions, zenoh_config
 
 REPO = Path(__file__).resolve().parents[2]

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import zenoh
 
-from deploy.lab_acl import FloodLimits
-from deploy.lab_config import LabLayout, write_lab
+from deploy.lab.acl import FloodLimits
+from deploy.lab.config import LabLayout, write_lab
 from schemas.keys import KeySpace
 
 from .conftest import Children, free_port

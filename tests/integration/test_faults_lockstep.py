@@ -1,7 +1,7 @@
 """Faults at the edges in a real lockstep run: the run survives, and reproduces exactly.
 
 The same scenario and faults run through real processes over zenoh and through the
-in-process lockstep (deploy/offline.py, which uses the same fault layer and answer rules)
+in-process lockstep (deploy/run/offline.py, which uses the same fault layer and answer rules)
 must give the same trajectories to the last digit written: the fault layer draws only from
 its own seeded stream, and sim_world waits for exactly the answers the faulty wire makes
 certain (sim_world/ledger.py), whatever order the processes run in.
@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from deploy.offline import run_offline
+from deploy.run.offline import run_offline
 from schemas.scenario import load_scenario
 
 from .conftest import REPO, free_port

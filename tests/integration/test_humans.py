@@ -18,7 +18,7 @@ import pytest
 from schemas.bus import Bus, Inbox
 from schemas.keys import KeySpace
 from schemas.messages import EStop, LaserScan, SimEvent, Twist2D, WorldState
-from sim_world.people import LEAVE_CONFIRM_S
+from sim_world.people.membership import LEAVE_CONFIRM_S
 
 from .conftest import REPO
 

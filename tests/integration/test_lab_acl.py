@@ -17,7 +17,7 @@ import pytest
 import zenoh
 import zenoh.ext
 
-from deploy.lab_config import DEFAULT_LIMITS
+from deploy.lab.config import DEFAULT_LIMITS
 from schemas.codec import encode
 from schemas.keys import KeySpace
 from schemas.messages import EStop, Goal

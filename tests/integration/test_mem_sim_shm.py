@@ -20,10 +20,10 @@ import pytest
 import tomli_w
 import zenoh
 
-from deploy.lab_config import LabLayout
-from deploy.lab_config import client_config as lab_client
-from deploy.lab_config import router_config as lab_router
-from deploy.router import router_config
+from deploy.lab.config import LabLayout
+from deploy.lab.config import client_config as lab_client
+from deploy.lab.config import router_config as lab_router
+from deploy.run.router import router_config
 from schemas.bus import Inbox, open_bus
 from schemas.connect import ConnectOptions, zenoh_config
 from schemas.keys import KeySpace

@@ -24,7 +24,7 @@ from schemas.connect import RETRY, STUCK_EXIT_S
 from schemas.keys import KeySpace
 from schemas.messages import Twist2D
 from schemas.scenario import Scenario, load_scenario
-from sim_world.people import RECONNECT_GRACE_S
+from sim_world.people.membership import RECONNECT_GRACE_S
 
 from .conftest import Children, client_config, free_port, read_json
 from .ground_truth import Truth

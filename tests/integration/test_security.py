@@ -23,7 +23,7 @@ import pytest
 import zenoh
 import zenoh.ext
 
-from deploy.lab_config import DEFAULT_LIMITS
+from deploy.lab.config import DEFAULT_LIMITS
 from schemas.bus import Bus
 from schemas.codec import decode, encode
 from schemas.keys import KeySpace

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_world.scan_answers import (
+from sim_world.monitor.scan_answers import (
     CSV_HEADER,
     ScanAnswers,
     ScanOutcome,

@@ -17,7 +17,7 @@ import pytest
 from schemas.bus import Bus, Inbox
 from schemas.keys import KeySpace
 from schemas.messages import LaserScan, Twist2D
-from sim_world.scan_answers import MISS_OUTCOMES, TRIAL_OUTCOMES, read_outcomes
+from sim_world.monitor.scan_answers import MISS_OUTCOMES, TRIAL_OUTCOMES, read_outcomes
 from tests.integration.conftest import children, router  # noqa: F401  # fixtures
 
 pytestmark = pytest.mark.integration

@@ -20,9 +20,9 @@ from hypothesis import strategies as st
 
 from agent.controller import choose_reverse, make_controller
 from schemas.messages import PlanInfo
-from sim_world.contract import KINDS, MAX_LISTED_EVENTS, ContractMonitor
 from sim_world.errors import InvalidInputError, WorldConfigError
 from sim_world.geometry import StaticMap, disc_clearance_to_map, make_static_map
+from sim_world.monitor.contract import KINDS, MAX_LISTED_EVENTS, ContractMonitor
 from sim_world.physics import unicycle_step
 
 
@@ -471,10 +471,15 @@ def test_the_vectorised_monitor_equals_the_plain_loop(seed: int) -> None:
         ref.step(t, [ids[i] for i in sel], pos[sel], radii[sel])
     got = {(e.robot_id, e.plan_seq, e.plan_stamp, e.kind, e.other_id):
            [e.t_first, e.first_depth_m, e.depth_m, e.t_worst] for e in mon.events}
-    assert got.keys() == ref.events.keys()
+    # every violation is counted; closed plans' ones beyond the first MAX_LISTED_EVENTS are
+    # not kept, and each one kept is exactly the reference's
+    assert mon.n_events == mon.summary()["contract_violations"] == len(ref.events)
+    assert got.keys() <= ref.events.keys()
+    assert len(got) >= min(len(ref.events), MAX_LISTED_EVENTS)
+    if len(ref.events) <= MAX_LISTED_EVENTS:
+        assert got.keys() == ref.events.keys()
     for key, val in got.items():
         assert val == pytest.approx(ref.events[key], rel=0, abs=1e-12), key
-    assert mon.summary()["contract_violations"] == len(ref.events)
     assert set(mon.summary()["by_kind"]) == set(KINDS)
 
 

@@ -10,9 +10,9 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sim_world.errors import InvalidInputError
-from sim_world.fault import APPROACH_EPS, ContactLog, robot_at_fault
 from sim_world.geometry import make_static_map
-from sim_world.metrics import MetricsAccumulator
+from sim_world.monitor.blame import APPROACH_EPS, ContactLog, robot_at_fault
+from sim_world.monitor.metrics import MetricsAccumulator
 
 OPEN = make_static_map((-10, -10, 10, 10), False, [], [])
 coord = st.floats(-5, 5, allow_nan=False)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim_world.errors import WorldConfigError
-from sim_world.humans import WaypointWalker, waypoint_velocity
+from sim_world.people.walkers import WaypointWalker, waypoint_velocity
 
 SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
 

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from sim_world.errors import InvalidInputError, WorldConfigError
 from sim_world.geometry import StaticMap, make_static_map
-from sim_world.lidar import LidarSpec, cast_scans
+from sim_world.lidar.cast import cast_scans
+from sim_world.lidar.spec import LidarSpec
 
 STEP = 1e-3  # march step, m
 

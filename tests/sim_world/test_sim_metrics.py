@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_world.geometry import make_static_map
-from sim_world.metrics import MetricsAccumulator, pairwise_clearance
+from sim_world.monitor.metrics import MetricsAccumulator, pairwise_clearance
 
 OPEN = make_static_map((-50, -50, 50, 50), False, [], [])
 

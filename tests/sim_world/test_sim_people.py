@@ -1,6 +1,6 @@
 """People's join/leave protocol against a scripted link: a lost router never removes a person.
 
-The bus is a stand-in that answers the three zenoh calls :class:`sim_world.people.People`
+The bus is a stand-in that answers the three zenoh calls :class:`sim_world.people.membership.People`
 makes (the session's routers, a liveliness lookup, the spawn query); the world is real.
 """
 
@@ -16,7 +16,7 @@ from schemas.keys import KeySpace
 from schemas.messages import SimEvent
 from schemas.scenario import circle_swap_scenario
 from sim_world.build import world_from_scenario
-from sim_world.people import LEAVE_CONFIRM_S, RECONNECT_GRACE_S, Liveness, People
+from sim_world.people.membership import LEAVE_CONFIRM_S, RECONNECT_GRACE_S, Liveness, People
 
 
 class _Inbox:

@@ -16,7 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_world.geometry import StaticMap, make_static_map
-from sim_world.lidar import LidarSpec, _sensor_model, cast_scans, cast_scans_dense
+from sim_world.lidar.cast import _sensor_model, cast_scans, cast_scans_dense
+from sim_world.lidar.spec import LidarSpec
 
 _PARALLEL_EPS = 1e-12
 

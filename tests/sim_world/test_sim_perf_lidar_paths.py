@@ -16,8 +16,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_world.geometry import make_static_map
-from sim_world.lidar import LidarSpec, ScanGeometry, cast_scans
-from sim_world.lidar_prune import pruned_ranges
+from sim_world.lidar.cast import cast_scans
+from sim_world.lidar.prune import pruned_ranges
+from sim_world.lidar.spec import LidarSpec, ScanGeometry
 
 
 def _world(rng: np.random.Generator):

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from sim_world.errors import InvalidInputError, UnknownBodyError
 from sim_world.geometry import StaticMap, disc_clearance_to_map, make_static_map
-from sim_world.metrics import (
+from sim_world.monitor.metrics import (
     CURVATURE_SAMPLE_M,
     STATIC,
     CollisionEvent,

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_world.geometry import disc_clearance_to_map, make_static_map, pairwise_clearance
-from sim_world.metrics import MetricsAccumulator
+from sim_world.monitor.metrics import MetricsAccumulator
 from sim_world.physics import unicycle_kernel, unicycle_step, wrap_angle
 
 _EPS = float(np.finfo(np.float64).eps)

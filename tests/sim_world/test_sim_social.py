@@ -11,7 +11,12 @@ from hypothesis import strategies as st
 
 from sim_world.errors import InvalidInputError, WorldConfigError
 from sim_world.geometry import make_static_map
-from sim_world.social import Discs, SocialForceParams, make_social_force, social_accelerations
+from sim_world.people.social import (
+    Discs,
+    SocialForceParams,
+    make_social_force,
+    social_accelerations,
+)
 
 P = SocialForceParams()
 NO_MAP = make_static_map((-20, -20, 20, 20), False, [], [])

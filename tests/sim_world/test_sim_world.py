@@ -9,8 +9,8 @@ import pytest
 
 from sim_world.errors import DuplicateBodyError, UnknownBodyError, WorldConfigError
 from sim_world.geometry import make_static_map
-from sim_world.humans import WaypointWalker
-from sim_world.lidar import LidarSpec
+from sim_world.lidar.spec import LidarSpec
+from sim_world.people.walkers import WaypointWalker
 from sim_world.world import BodySpec, World
 
 HZ = 64.0  # binary-exact dt, so step counts are exact

@@ -12,9 +12,9 @@ from schemas.scenario import load_scenario, scenario_from_mapping
 from sim_world.build import world_from_scenario
 from sim_world.errors import WorldConfigError
 from sim_world.geometry import disc_clearance_to_map, make_static_map
-from sim_world.humans import WaypointWalker
-from sim_world.lidar import LidarSpec
-from sim_world.metrics import pairwise_clearance
+from sim_world.lidar.spec import LidarSpec
+from sim_world.monitor.metrics import pairwise_clearance
+from sim_world.people.walkers import WaypointWalker
 from sim_world.world import BodySpec, World
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"

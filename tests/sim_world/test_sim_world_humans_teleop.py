@@ -12,7 +12,7 @@ from schemas.codec import decode, encode
 from schemas.keys import KeySpace
 from schemas.messages import WorldState
 from sim_world.errors import WorldConfigError
-from sim_world.teleop import (
+from sim_world.people.teleop import (
     KeyTeleop,
     Script,
     parse_script,

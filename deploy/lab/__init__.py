@@ -1,0 +1,3 @@
+"""The real lab: its zenoh configuration, certificates and access control, and the ROS 2 bridge
+to TurtleBot3 drivers.
+"""

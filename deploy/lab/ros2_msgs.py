@@ -1,0 +1,234 @@
+"""ROS 2 messages of the TurtleBot3 stack to and from ours (pure: bytes and arrays in and out).
+
+CDR is encoded and decoded with ``rosbags`` (a maintained implementation), never by hand.
+What the LDS-02 (ld08) driver sends is sanitised before it reaches an agent:
+
+* ``range_min = 0`` / ``range_max = 100`` are replaced by the sensor's real limits; a
+  reading ``<= 0`` is "no data" (NaN), one below ``range_min`` too close (``-inf``), one
+  beyond ``range_max`` no return (``+inf``), per REP-117.
+* A clockwise scan (negative increment) is reversed; the driver already publishes
+  counter-clockwise, so this only protects against other drivers.
+* The LiDAR sits off the base centre (TurtleBot3 Burger: 32 mm behind it): beams are
+  moved into the base frame, whose origin is the robot centre the agent assumes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Final, Literal
+
+import numpy as np
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
+
+from deploy.errors import Ros2BridgeError, Ros2DecodeError
+from schemas.messages import MAX_BEAMS, LaserScan
+
+__all__ = ["SCAN_TYPE", "TWIST_STAMPED_TYPE", "TWIST_TYPE", "Distro", "Mount", "SensorLimits",
+           "make_cmd_encoder", "make_scan_decoder", "rmw_zenoh_key", "sanitise_ranges",
+           "to_base_frame", "typestore"]
+
+Distro = Literal["humble", "jazzy"]
+SCAN_TYPE: Final = "sensor_msgs/msg/LaserScan"
+TWIST_TYPE: Final = "geometry_msgs/msg/Twist"
+TWIST_STAMPED_TYPE: Final = "geometry_msgs/msg/TwistStamped"
+_STORES: Final = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
+_TWO_PI: Final = 2.0 * math.pi
+
+
+def typestore(distro: Distro) -> Any:
+    """The rosbags type store of a ROS 2 distribution."""
+    if distro not in _STORES:
+        raise Ros2BridgeError(f"unknown ROS 2 distro {distro!r}; one of {sorted(_STORES)}")
+    return get_typestore(_STORES[distro])
+
+
+@dataclass(frozen=True)
+class SensorLimits:
+    """The LiDAR's real measuring range (m); LDS-02: 0.16 to 8 m."""
+
+    range_min: float = 0.16
+    range_max: float = 8.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.range_min) and math.isfinite(self.range_max)
+                and 0.0 <= self.range_min < self.range_max):
+            raise Ros2BridgeError(f"sensor limits need 0 <= range_min < range_max, got "
+                                  f"{self.range_min}, {self.range_max}")
+
+
+@dataclass(frozen=True)
+class Mount:
+    """Pose of the LiDAR frame in the base frame: x, y (m), yaw (rad).
+
+    TurtleBot3 Burger (URDF base_link -> base_scan): x = -0.032, y = 0, yaw = 0.
+    """
+
+    x: float = -0.032
+    y: float = 0.0
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.x, self.y, self.yaw)):
+            raise Ros2BridgeError("the LiDAR mounting offset must be finite")
+        if math.hypot(self.x, self.y) > 1.0:
+            raise Ros2BridgeError("a LiDAR more than 1 m from the base centre is not a TurtleBot")
+
+
+def sanitise_ranges(ranges: np.ndarray, limits: SensorLimits) -> np.ndarray:
+    """(n,) m raw ranges -> float64 REP-117 ranges within the sensor's real limits."""
+    r = np.array(ranges, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        no_data = np.isfinite(r) & (r <= 0.0)
+        too_close = np.isfinite(r) & (r > 0.0) & (r < limits.range_min)
+        beyond = r > limits.range_max
+    r[no_data] = np.nan
+    r[too_close] = -np.inf
+    r[beyond] = np.inf
+    return r
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.pi - np.mod(np.pi - a, _TWO_PI)
+
+
+def to_base_frame(ranges: np.ndarray, angle_min: float, angle_increment: float,
+                  mount: Mount) -> tuple[np.ndarray, float]:
+    """Resample a scan taken at ``mount`` onto rays from the base origin.
+
+    ``ranges`` (n,) m, REP-117 values, beam i at ``angle_min + i * angle_increment`` (rad,
+    > 0 increment) in the LiDAR frame. Returns (ranges (n,) m, angle_min (rad)) of a scan
+    with the same increment whose beam k points at ``angle_min + yaw + k * increment`` in
+    the base frame. Measured points are joined beam to beam into a polyline and each base
+    ray takes its crossing with that polyline (exact on flat walls, shorter than the truth
+    across a corner). A base ray that falls between a hit and a no-return beam takes the
+    hit; next to a too-close beam it is too close; next to an invalid beam it takes the
+    nearer beam. With a zero offset the scan comes back unchanged.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    n = r.shape[0]
+    if n < 2 or (mount.x == 0.0 and mount.y == 0.0):
+        # a pure rotation turns the beam grid along with it; one beam cannot be resampled
+        return r.copy(), float(angle_min + mount.yaw)
+    beam = angle_min + mount.yaw + angle_increment * np.arange(n)
+    finite = np.isfinite(r)
+    r_hit = np.where(finite, r, 0.0)
+    px = mount.x + r_hit * np.cos(beam)
+    py = mount.y + r_hit * np.sin(beam)
+    rho = np.where(finite, np.hypot(px, py), r)
+    # beam directions stay put unless a hit is nearer than the offset
+    beta = np.where(finite, beam + _wrap(np.arctan2(py, px) - beam), beam)
+    theta = angle_min + mount.yaw + angle_increment * np.arange(n)
+    full_turn = n * angle_increment >= _TWO_PI - 1e-6
+    if full_turn:  # angles on one turn starting at the first output ray
+        beta = theta[0] + np.mod(beta - theta[0], _TWO_PI)
+    order = np.argsort(beta, kind="stable")
+    beta, rho, px, py = beta[order], rho[order], px[order], py[order]
+    if full_turn:  # close the polyline across the seam
+        beta = np.concatenate([beta[-1:] - _TWO_PI, beta, beta[:1] + _TWO_PI])
+        rho, px, py = (np.concatenate([v[-1:], v, v[:1]]) for v in (rho, px, py))
+    j = np.searchsorted(beta, theta, side="right") - 1
+    inside = (j >= 0) & (j < beta.shape[0] - 1)
+    j = np.clip(j, 0, beta.shape[0] - 2)
+    k = j + 1
+    span = beta[k] - beta[j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(span > 0.0, (theta - beta[j]) / span, 0.0)
+        ux, uy = np.cos(theta), np.sin(theta)
+        dx, dy = px[k] - px[j], py[k] - py[j]
+        denom = ux * dy - uy * dx
+        s = (px[j] * dy - py[j] * dx) / denom
+    both = np.isfinite(rho[j]) & np.isfinite(rho[k])
+    crossing_ok = both & np.isfinite(s) & (s > 0.0)
+    out = np.where(t < 0.5, rho[j], rho[k])
+    out = np.where(both, np.fmin(rho[j], rho[k]), out)          # parallel ray: be safe
+    out = np.where(crossing_ok, s, out)
+    hit_vs_open = (np.isfinite(rho[j]) & np.isposinf(rho[k])) | (
+        np.isposinf(rho[j]) & np.isfinite(rho[k]))
+    out = np.where(hit_vs_open, np.fmin(rho[j], rho[k]), out)
+    out = np.where(np.isneginf(rho[j]) | np.isneginf(rho[k]), -np.inf, out)
+    # a ray on a beam (to rounding) takes that beam
+    out = np.where(np.abs(beta[k] - theta) <= 1e-12, rho[k], out)
+    out = np.where(np.abs(theta - beta[j]) <= 1e-12, rho[j], out)
+    out = np.where(inside, out, np.nan)
+    return out, float(angle_min + mount.yaw)
+
+
+def make_scan_decoder(distro: Distro, limits: SensorLimits, mount: Mount,
+                      frame_id: str = "base_link") -> Callable[[bytes], LaserScan]:
+    """A function: CDR ``sensor_msgs/LaserScan`` bytes -> our LaserScan in the base frame.
+
+    Raises :class:`Ros2DecodeError` with a reason (``cdr``, ``no_stamp``, ``empty``,
+    ``too_many_beams``, ``bad_angles``) for what cannot be used.
+    """
+    store = typestore(distro)
+
+    def decode(raw: bytes) -> LaserScan:
+        try:
+            msg = store.deserialize_cdr(raw, SCAN_TYPE)
+        except SerdeError as err:
+            raise Ros2DecodeError("cdr", str(err)) from None
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if msg.header.stamp.sec < 0 or stamp == 0.0:
+            raise Ros2DecodeError("no_stamp", "scan without a time stamp")
+        ranges = np.asarray(msg.ranges, dtype=np.float64)
+        n = ranges.shape[0]
+        if n == 0:
+            raise Ros2DecodeError("empty", "scan without ranges")
+        if n > MAX_BEAMS:
+            raise Ros2DecodeError("too_many_beams", f"{n} beams > {MAX_BEAMS}")
+        a0, inc = float(msg.angle_min), float(msg.angle_increment)
+        if not (math.isfinite(a0) and math.isfinite(inc) and inc != 0.0
+                and (n - 1) * abs(inc) <= _TWO_PI + abs(inc)):
+            raise Ros2DecodeError("bad_angles", f"angle_min {a0}, increment {inc}, {n} beams")
+        if inc < 0.0:  # clockwise: the same beams counter-clockwise
+            ranges, a0, inc = ranges[::-1], a0 + (n - 1) * inc, -inc
+        base, a_base = to_base_frame(sanitise_ranges(ranges, limits), a0, inc, mount)
+        a_base = math.remainder(a_base, _TWO_PI)
+        return LaserScan(
+            stamp=stamp, frame_id=frame_id, angle_min=a_base,
+            angle_max=a_base + (n - 1) * inc, angle_increment=inc,
+            time_increment=abs(float(msg.time_increment)) if math.isfinite(
+                msg.time_increment) else 0.0,
+            scan_time=max(float(msg.scan_time), 0.0) if math.isfinite(msg.scan_time) else 0.0,
+            range_min=limits.range_min, range_max=limits.range_max, ranges=base)
+
+    return decode
+
+
+def make_cmd_encoder(distro: Distro, stamped: bool, frame_id: str = "base_link"
+                     ) -> Callable[[float, float, float], bytes]:
+    """A function ``(v m/s, omega rad/s, stamp s) -> CDR bytes`` of Twist or TwistStamped."""
+    store = typestore(distro)
+    types = store.types
+    vector3, twist_t = types["geometry_msgs/msg/Vector3"], types[TWIST_TYPE]
+    header_t, time_t = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
+    stamped_t = types[TWIST_STAMPED_TYPE]
+
+    def encode(v: float, omega: float, stamp: float) -> bytes:
+        if not (math.isfinite(v) and math.isfinite(omega) and math.isfinite(stamp)):
+            raise Ros2BridgeError(f"refusing a non-finite command v={v} omega={omega}")
+        twist = twist_t(linear=vector3(x=float(v), y=0.0, z=0.0),
+                        angular=vector3(x=0.0, y=0.0, z=float(omega)))
+        if not stamped:
+            return bytes(store.serialize_cdr(twist, TWIST_TYPE))
+        sec = math.floor(stamp)
+        nanosec = min(round((stamp - sec) * 1e9), 999_999_999)
+        header = header_t(stamp=time_t(sec=int(sec), nanosec=int(nanosec)), frame_id=frame_id)
+        return bytes(store.serialize_cdr(stamped_t(header=header, twist=twist),
+                                         TWIST_STAMPED_TYPE))
+
+    return encode
+
+
+def rmw_zenoh_key(domain: int, topic: str, typename: str, distro: Distro) -> str:
+    """rmw_zenoh's data key ``<domain>/<topic>/<pkg>::msg::dds_::<Type>_/<type hash>``.
+
+    Jazzy carries the RIHS01 hash of the type; Humble's rmw_zenoh has none.
+    """
+    pkg, _, name = typename.split("/")
+    type_hash = "TypeHashNotSupported" if distro == "humble" else typestore(
+        distro).hash_rihs01(typename)
+    return f"{domain}/{topic.strip('/')}/{pkg}::msg::dds_::{name}_/{type_hash}"
