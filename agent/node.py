@@ -17,8 +17,9 @@ from collections import Counter
 import zenoh
 
 from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
-from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.connect import add_connect_args, options_from_args, zenoh_config
 from schemas.keys import KeySpace, validate_id
+from schemas.lifecycle import stop_on_signals
 from schemas.messages import (
     WORLD_LIMIT_M,
     AgentStatus,

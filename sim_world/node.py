@@ -37,8 +37,9 @@ import numpy as np
 import zenoh
 
 from schemas.bus import Bus, Inbox, open_bus
-from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.connect import add_connect_args, options_from_args, zenoh_config
 from schemas.keys import KeySpace
+from schemas.lifecycle import stop_on_signals
 from schemas.messages import (
     EStop,
     PlanInfo,

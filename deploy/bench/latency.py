@@ -39,9 +39,10 @@ from deploy.bench.sim import int_list, machine_info
 from deploy.run.processes import ProcessGroup, insetnav_argv
 from deploy.run.router import router_config
 from schemas.codec import decode, encode
-from schemas.connect import ConnectOptions, stop_on_signals, zenoh_config
+from schemas.connect import ConnectOptions, zenoh_config
 from schemas.errors import DecodeError, SchemaError
 from schemas.keys import KeySpace, validate_namespace
+from schemas.lifecycle import stop_on_signals
 from schemas.messages import AgentStatus, LaserScan, Pose2D, Twist2D
 
 __all__ = ["add_arguments", "echo_main", "run", "runtime_cost", "synthetic_scan"]

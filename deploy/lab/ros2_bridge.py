@@ -41,8 +41,9 @@ from deploy.lab.ros2_msgs import (
     rmw_zenoh_key,
 )
 from schemas.bus import Inbox, RateLimitedLog, TypedPublisher, open_bus
-from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.connect import add_connect_args, options_from_args, zenoh_config
 from schemas.keys import KeySpace, validate_id
+from schemas.lifecycle import stop_on_signals
 from schemas.messages import EStop, LaserScan, Twist2D
 
 __all__ = ["BridgeSettings", "CommandGate", "main", "register", "ros_keys", "run"]

@@ -40,8 +40,9 @@ from pydantic_core import core_schema
 
 from deploy.record import scene
 from schemas.bus import Bus, Inbox, open_bus
-from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.connect import add_connect_args, options_from_args, zenoh_config
 from schemas.keys import KeySpace
+from schemas.lifecycle import stop_on_signals
 from schemas.messages import (
     AgentStatus,
     Clock,

@@ -20,8 +20,9 @@ import zenoh
 from deploy.errors import DeployError
 from deploy.record.recorder import SceneLogger, bridge
 from schemas.bus import open_bus
-from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.connect import add_connect_args, options_from_args, zenoh_config
 from schemas.keys import KeySpace
+from schemas.lifecycle import stop_on_signals
 from schemas.scenario import ScenarioError, load_scenario
 
 __all__ = ["DEFAULT_PORT", "VizError", "register", "run", "serve"]

@@ -31,10 +31,11 @@ from deploy.run.patrol import Patrol
 from deploy.run.processes import ProcessGroup, insetnav_argv
 from deploy.run.router import router_config
 from schemas.bus import Bus, Inbox
-from schemas.connect import DEFAULT_NAMESPACE, stop_on_signals
+from schemas.connect import DEFAULT_NAMESPACE
 from schemas.errors import SchemaError
 from schemas.faults import load_faults
 from schemas.keys import KeySpace, validate_namespace
+from schemas.lifecycle import stop_on_signals
 from schemas.messages import AgentStatus, Goal, SimEvent, WorldState
 from schemas.scenario import (
     RobotConfig,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from schemas.connect import PARENT_PID_ENV
+from schemas.lifecycle import PARENT_PID_ENV
 
 __all__ = ["Child", "ProcessGroup", "insetnav_argv"]
 

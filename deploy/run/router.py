@@ -11,7 +11,8 @@ from pathlib import Path
 
 import zenoh
 
-from schemas.connect import SHARED_MEMORY_OFF, stop_on_signals
+from schemas.connect import SHARED_MEMORY_OFF
+from schemas.lifecycle import stop_on_signals
 
 __all__ = ["register", "router_config", "run"]
 

@@ -37,9 +37,10 @@ import zenoh
 
 from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.codec import encode
-from schemas.connect import add_connect_args, options_from_args, stop_on_signals, zenoh_config
+from schemas.connect import add_connect_args, options_from_args, zenoh_config
 from schemas.errors import SchemaError
 from schemas.keys import KeySpace, validate_id
+from schemas.lifecycle import stop_on_signals
 from schemas.messages import Clock, SimEvent, Twist2D, WorldState
 from sim_world.build import HUMAN_W_MAX
 from sim_world.errors import SimError

@@ -20,8 +20,9 @@ import zenoh
 
 from agent.params import NavigatorParams
 from schemas.bus import Bus
-from schemas.connect import RETRY, STUCK_EXIT_S
+from schemas.connect import RETRY
 from schemas.keys import KeySpace
+from schemas.lifecycle import STUCK_EXIT_S
 from schemas.messages import Twist2D
 from schemas.scenario import Scenario, load_scenario
 from sim_world.people.membership import RECONNECT_GRACE_S
