@@ -5,26 +5,19 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import pytest
 import zenoh
 
 from deploy.run.router import router_config
-from schemas.connect import ConnectOptions, zenoh_config
+from schemas.connect import ConnectOptions, free_port, zenoh_config
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 class Children:
@@ -87,3 +80,27 @@ def client_config(endpoint: str) -> zenoh.Config:
 
 def read_json(path: Path) -> dict:
     return json.loads(path.read_text())
+
+
+def each_reason_counted(sends: Mapping[str, Callable[[], None]], counted: Callable[[str], int],
+                        poll: Callable[[float], None], timeout_s: float = 60.0) -> list[str]:
+    """Send one message per reason, alone on its key, and wait until its count goes up.
+
+    ``sends``: "name/reason" -> what puts it. Inputs are newest-only: a bad message that a
+    newer one overwrites before the process reads it is never decoded, and a loaded process
+    reads late. A message with nothing after it on its key is read however late, so waiting
+    for its count is load-proof (it is put again every 5 s, as zenoh may drop a put when its
+    queue is congested). The reasons whose count did not go up within ``timeout_s``.
+    """
+    missed = []
+    for reason, send in sends.items():
+        before = counted(reason)
+        deadline = time.monotonic() + timeout_s
+        while counted(reason) <= before and time.monotonic() < deadline:
+            send()  # again every few seconds: zenoh may drop a put under congestion
+            resend = time.monotonic() + 5.0
+            while counted(reason) <= before and time.monotonic() < min(resend, deadline):
+                poll(0.1)
+        if counted(reason) <= before:
+            missed.append(reason)
+    return missed

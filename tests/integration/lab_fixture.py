@@ -19,9 +19,10 @@ import zenoh
 
 from deploy.lab.acl import FloodLimits
 from deploy.lab.config import LabLayout, write_lab
+from schemas.connect import free_port
 from schemas.keys import KeySpace
 
-from .conftest import Children, free_port
+from .conftest import Children
 
 __all__ = ["Collect", "Lab", "running_lab", "settle", "wait_listening"]
 

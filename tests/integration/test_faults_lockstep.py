@@ -17,9 +17,10 @@ import sys
 import pytest
 
 from deploy.run.offline import run_offline
+from schemas.connect import free_port
 from schemas.scenario import load_scenario
 
-from .conftest import REPO, free_port
+from .conftest import REPO
 from .test_runtime import THREE_ROBOTS
 
 pytestmark = pytest.mark.integration

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
+from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import pytest
@@ -31,6 +33,7 @@ from schemas.messages import (
     Twist2D,
 )
 
+from .conftest import each_reason_counted
 from .fuzz_payloads import draw, garbage, rejection_lines, with_fields
 
 pytestmark = pytest.mark.integration
@@ -126,10 +129,10 @@ def test_bad_input_on_every_agent_key_is_counted_logged_and_never_moves_it(route
     t = T0
     sent: Counter[str] = Counter()
     started = time.monotonic()
-    for name, key, payloads in (
-            ("scan", keys.robot_scan("r1"), scans), ("pose", keys.robot_pose("r1"), poses),
+    plan = (("scan", keys.robot_scan("r1"), scans), ("pose", keys.robot_pose("r1"), poses),
             ("goal", keys.robot_goal("r1"), goals), ("estop", keys.robot_estop("r1"), estops),
-            ("estop_all", keys.estop(), estops)):
+            ("estop_all", keys.estop(), estops))
+    for name, key, payloads in plan:
         for data, reason in payloads:
             session.put(keys.robot_pose("r1"), encode(pose(t)))  # the valid mocap stream
             t += 0.01
@@ -138,8 +141,39 @@ def test_bad_input_on_every_agent_key_is_counted_logged_and_never_moves_it(route
             sent[f"{name}/{reason}"] += 1
             # the next valid pose must not overwrite a bad one the agent has not read yet
             time.sleep(0.008 if name == "pose" else 0.003)
-    fuzz_s = time.monotonic() - started
     seen.poll(2.5)  # the agent's next statuses
+    assert children.procs["agent"].poll() is None, children.log("agent")
+    counted = seen.status.rejected
+    # a bad message overwritten in a newest-only inbox before it was read is never counted
+    for reason, n in sent.items():
+        assert counted.get(reason, 0) <= n, (reason, n, counted)
+    # ... so every reason is then sent once more, alone on its key, and must be counted
+    clock = [t]
+
+    def after_a_fresh_pose(key: str, data: bytes) -> None:
+        # a scan is judged against the pose history: it must be current, as in the stream
+        session.put(keys.robot_pose("r1"), encode(pose(clock[0])))
+        clock[0] += 0.01
+        time.sleep(0.003)
+        session.put(key, data)
+
+    def a_scan_whose_pose_is_a_glitch() -> None:
+        # what "no pose at the scan's stamp" is: the scan waits for its pose, and the pose
+        # that comes for that instant jumps (a mocap glitch), so the robot's place is unknown
+        stamp = clock[0] + 0.05
+        after_a_fresh_pose(keys.robot_scan("r1"), encode(scan(stamp)))
+        time.sleep(0.003)
+        glitch = Pose2D(stamp=stamp + 0.01, x=5.0, y=0.0, yaw=0.0)
+        session.put(keys.robot_pose("r1"), encode(glitch))
+        clock[0] = stamp + 0.02
+
+    sends: dict[str, Callable[[], None]] = {}
+    for name, key, payloads in plan:
+        for data, reason in payloads:
+            sends.setdefault(f"{name}/{reason}", partial(after_a_fresh_pose, key, data))
+    sends["scan/no_pose_at_stamp"] = a_scan_whose_pose_is_a_glitch
+    assert not each_reason_counted(sends, lambda r: seen.status.rejected.get(r, 0), seen.poll)
+    t = clock[0]
     during = seen.take()
     assert children.procs["agent"].poll() is None, children.log("agent")
     assert during, "the agent answered no pose"
@@ -148,11 +182,9 @@ def test_bad_input_on_every_agent_key_is_counted_logged_and_never_moves_it(route
     status = seen.status
     assert status is not None and status.goal_x == 1.0 and status.goal_y == 0.0
     counted = status.rejected
-    for reason, n in sent.items():
-        assert 1 <= counted.get(reason, 0) <= n, (reason, n, counted)
-    assert sum(counted.values()) >= 0.5 * sum(sent.values()), (counted, sent)
     # logged, but a few lines per reason per 5 s, not one per bad message
     lines = rejection_lines(children.log("agent"))
+    fuzz_s = time.monotonic() - started
     assert 0 < lines <= len(counted) * (math.ceil(fuzz_s / 5.0) + 2), (lines, fuzz_s)
     assert lines * 5 < sum(counted.values())
 
@@ -170,14 +202,19 @@ def _stamp_of(data: bytes) -> float:
         return -1.0
 
 
-def _drives(session, keys: KeySpace, seen: Observer, t: float) -> bool:
-    """Valid poses (100 Hz) and scans (5 Hz) from ``t`` on make the robot move."""
+def _drives(session, keys: KeySpace, seen: Observer, t: float, timeout_s: float = 30.0) -> bool:
+    """Valid poses (100 Hz) and scans (5 Hz) from ``t`` on make the robot move (within
+    ``timeout_s``: a loaded agent answers late, not never)."""
     seen.take()
-    for i in range(100):
+    deadline = time.monotonic() + timeout_s
+    i = 0
+    while time.monotonic() < deadline:
         stamp = t + 0.01 * i
         session.put(keys.robot_pose("r1"), encode(pose(stamp)))
         if i % 20 == 10:
             session.put(keys.robot_scan("r1"), encode(scan(stamp)))
-        time.sleep(0.01)
-    seen.poll(0.3)
-    return any(c.v > 0.0 for c in seen.take())
+        seen.poll(0.01)
+        if i >= 100 and any(c.v > 0.0 for c in seen.take()):
+            return True
+        i += 1
+    return False

@@ -12,8 +12,10 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
+from functools import partial
 
 import pytest
+import zenoh
 from hypothesis import strategies as st
 
 from schemas.bus import Bus, Inbox
@@ -109,24 +111,26 @@ def test_bad_frames_are_counted_logged_and_never_become_poses(router, children):
     n, t = 0, T0
     valid: set[float] = set()
     sent: Counter[str] = Counter()
+    # blocking puts: the counts below are exact, and zenoh drops a put when its queue is full
+    put = partial(session.put, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def put_valid() -> None:
         nonlocal n, t
         n, t = n + 1, t + 0.01
-        session.put(keys.mocap_frame(), encode(frame(n, t)))
+        put(keys.mocap_frame(), encode(frame(n, t)))
         valid.add(t)
         time.sleep(0.002)
 
     started = time.monotonic()
     for data, reasons in bad:
         put_valid()
-        session.put(keys.mocap_frame(), data)
+        put(keys.mocap_frame(), data)
         sent.update(reasons)
         time.sleep(0.002)
     for bodies, reason in body_sets:  # in order, so only the bodies are wrong
         put_valid()
         n, t = n + 1, t + 0.01
-        session.put(keys.mocap_frame(), encode(frame(n, t, bodies)))
+        put(keys.mocap_frame(), encode(frame(n, t, bodies)))
         sent[reason] += len(bodies) if reason == "body/duplicate" else 1
         time.sleep(0.002)
     put_valid()

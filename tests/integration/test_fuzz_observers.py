@@ -20,6 +20,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from schemas.bus import Bus, Inbox
 from schemas.codec import encode
+from schemas.connect import free_port
 from schemas.keys import KeySpace
 from schemas.messages import (
     AgentStatus,
@@ -38,7 +39,7 @@ from schemas.messages import (
     WorldState,
 )
 
-from .conftest import client_config, free_port
+from .conftest import client_config
 from .fuzz_payloads import draw, extreme, garbage, rejection_lines
 
 pytestmark = pytest.mark.integration

@@ -10,9 +10,12 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import pytest
+import zenoh
 from hypothesis import strategies as st
 
 from schemas.bus import Bus, Inbox
@@ -21,6 +24,7 @@ from schemas.errors import DECODE_REASONS
 from schemas.keys import KeySpace
 from schemas.messages import EStop, PlanInfo, ProcessStatus, Twist2D, WorldState
 
+from .conftest import each_reason_counted
 from .fuzz_payloads import draw, garbage, rejection_lines, with_fields
 
 _DECODE = set(DECODE_REASONS)
@@ -135,24 +139,32 @@ def test_bad_commands_and_estops_are_counted_logged_and_never_move_a_robot(
             session.put(key, data)
             sent[f"{name}/{reason}"] += 1
             time.sleep(0.004)
-    fuzz_s = time.monotonic() - started
     watch.poll(2.5)
     assert children.procs["sim"].poll() is None, children.log("sim")
+    counted = watch.status.rejected
+    # a bad message overwritten in a newest-only inbox before it was read is never counted
+    for reason, n in sent.items():
+        assert counted.get(reason, 0) <= n, (reason, n, counted)
+    # ... so every reason is then sent once more, alone on its key, and must be counted
+    sends: dict[str, Callable[[], None]] = {}
+    for name, key, payloads in plan:
+        for data, reason in payloads:
+            sends.setdefault(f"{name}/{reason}", partial(session.put, key, data))
+    assert not each_reason_counted(sends, lambda r: watch.status.rejected.get(r, 0), watch.poll)
     during = watch.take()
     assert len(during) > 20 and all(p == start for p in during), (start, during[-1])
     counted = watch.status.rejected
-    for reason, n in sent.items():
-        assert 1 <= counted.get(reason, 0) <= n, (reason, n, counted)
-    assert sum(counted.values()) >= 0.5 * sum(sent.values()), (counted, sent)
     lines = rejection_lines(children.log("sim"))
-    assert 0 < lines <= len(counted) * (math.ceil(fuzz_s / 5.0) + 2), lines
+    assert 0 < lines <= len(counted) * (math.ceil((time.monotonic() - started) / 5.0) + 2), lines
     assert lines * 5 < sum(counted.values())
-    # the check can fail: a good command moves r1
-    for _ in range(30):
+    # the check can fail: a good command moves r1 (however late the sim reads it)
+    deadline = time.monotonic() + 30
+    moved = False
+    while not moved and time.monotonic() < deadline:
         session.put(keys.robot_cmd_vel("r1"), encode(CMD))
-        time.sleep(0.02)
-    watch.poll(0.3)
-    assert watch.take()[-1][0] > start[0] + 0.02
+        watch.poll(0.02)
+        moved = any(p[0] > start[0] + 0.02 for p in watch.take())
+    assert moved
     bus.close()
 
 
@@ -167,10 +179,11 @@ def test_bad_plans_in_lockstep_are_counted(tmp_path, router, children):
     plans = draw(garbage(PLAN, CMD), 120, 21)
     sent: Counter[str] = Counter()
     for data, reason in plans:
-        session.put(keys.robot_plan("r1"), data)
+        # blocking: the count below is exact, and zenoh drops a put when its queue is full
+        session.put(keys.robot_plan("r1"), data, congestion_control=zenoh.CongestionControl.BLOCK)
         sent[f"plan/{reason}"] += 1
         time.sleep(0.004)
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         watch.poll(0.5)
         if sum(v for k, v in watch.status.rejected.items() if k.startswith("plan/")) >= sum(

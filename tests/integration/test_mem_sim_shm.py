@@ -25,12 +25,12 @@ from deploy.lab.config import client_config as lab_client
 from deploy.lab.config import router_config as lab_router
 from deploy.run.router import router_config
 from schemas.bus import Inbox, open_bus
-from schemas.connect import ConnectOptions, zenoh_config
+from schemas.connect import ConnectOptions, free_port, zenoh_config
 from schemas.keys import KeySpace
 from schemas.messages import PlanInfo, ProcessStatus
 from schemas.scenario import circle_swap_scenario
 
-from .conftest import client_config, free_port
+from .conftest import client_config
 
 pytestmark = pytest.mark.integration
 

@@ -20,14 +20,14 @@ import zenoh
 
 from agent.params import NavigatorParams
 from schemas.bus import Bus
-from schemas.connect import RETRY
+from schemas.connect import RETRY, free_port
 from schemas.keys import KeySpace
 from schemas.lifecycle import STUCK_EXIT_S
 from schemas.messages import Twist2D
 from schemas.scenario import Scenario, load_scenario
 from sim_world.people.membership import RECONNECT_GRACE_S
 
-from .conftest import Children, client_config, free_port, read_json
+from .conftest import Children, client_config, read_json
 from .ground_truth import Truth
 from .lab_fixture import wait_listening
 

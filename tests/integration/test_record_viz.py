@@ -16,10 +16,11 @@ import zenoh
 from mcap.reader import make_reader
 
 from schemas.bus import Bus
+from schemas.connect import free_port
 from schemas.keys import KeySpace
 from schemas.messages import BodyState, Goal, PlanInfo, Pose2D, WorldState
 
-from .conftest import Children, free_port
+from .conftest import Children
 
 pytestmark = pytest.mark.integration
 

@@ -14,10 +14,11 @@ import zenoh
 
 from schemas.bus import Bus, Inbox
 from schemas.codec import encode
+from schemas.connect import free_port
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, Goal, Pose2D, Twist2D, WorldState
 
-from .conftest import REPO, client_config, free_port
+from .conftest import REPO, client_config
 
 pytestmark = pytest.mark.integration
 

@@ -21,7 +21,7 @@ from mocap_bridge.vicon import (
     parse_packet,
     yaw_from_euler_xyz,
 )
-from tests.integration.conftest import children, free_port, router  # noqa: F401  # fixtures
+from tests.integration.conftest import children, router  # noqa: F401  # fixtures
 
 # -- an independent builder, written from the stream's documented layout ------------------
 
