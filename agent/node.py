@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 import threading
 import time
 from collections import Counter
@@ -18,6 +17,7 @@ import zenoh
 
 from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace, validate_id
 from schemas.lifecycle import stop_on_signals
 from schemas.messages import (
@@ -204,8 +204,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--goal {args.goal[0]} {args.goal[1]}: expected finite "
                              f"coordinates within +-{WORLD_LIMIT_M:g} m")
     except (ValueError, OSError, InvalidParamsError) as err:
-        print(f"insetnav agent: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     options = options_from_args(args)
     stop = threading.Event()
     stop_on_signals(stop)

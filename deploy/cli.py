@@ -11,6 +11,9 @@ scenario or config files, with nothing started; 130 Ctrl-C. Errors go to stderr 
 ``insetnav COMMAND: ...`` naming the bad option, key or file, never as a traceback. The zenoh
 options every networked subcommand shares (``--connect``, ``--listen``, ``--zenoh-config``,
 ``--namespace``) are checked here, before the subcommand runs.
+
+Bad input is reported in one place: a subcommand raises :class:`schemas.errors.UsageError`
+with the message and :func:`main` prints it as ``insetnav COMMAND: message`` and returns 2.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+
+from schemas.errors import UsageError
 
 __all__ = ["COMMANDS", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "main"]
 
@@ -60,10 +65,10 @@ def _message(err: BaseException) -> str:
     return " ".join(text.split()) or type(err).__name__
 
 
-def _connection_problem(args: argparse.Namespace) -> str | None:
-    """Why the shared zenoh options of ``args`` cannot work (None: they can)."""
+def _check_connection(args: argparse.Namespace) -> None:
+    """Raise UsageError when the shared zenoh options of ``args`` cannot work."""
     if not hasattr(args, "zenoh_config"):
-        return None
+        return
     from schemas.connect import options_from_args, zenoh_config
     from schemas.errors import SchemaError
     from schemas.keys import validate_namespace
@@ -71,9 +76,9 @@ def _connection_problem(args: argparse.Namespace) -> str | None:
     try:
         validate_namespace(args.namespace)
     except SchemaError as err:
-        return f"--namespace: {err}"
+        raise UsageError(f"--namespace: {err}") from None
     if args.zenoh_config and not Path(args.zenoh_config).is_file():
-        return f"--zenoh-config {args.zenoh_config}: no such file"
+        raise UsageError(f"--zenoh-config {args.zenoh_config}: no such file")
     try:
         zenoh_config(options_from_args(args))
     except Exception as err:  # zenoh.ZError; zenoh is imported only by commands that use it
@@ -81,8 +86,12 @@ def _connection_problem(args: argparse.Namespace) -> str | None:
             raise
         where = (f"--zenoh-config {args.zenoh_config}" if args.zenoh_config
                  else "--connect/--listen")
-        return f"{where}: {_message(err)}"
-    return None
+        raise UsageError(f"{where}: {_message(err)}") from None
+
+
+def _usage_line(err: UsageError, command: str) -> str:
+    """The stderr line of a usage error raised while running ``command``."""
+    return str(err) if err.bare else f"insetnav {err.command or command}: {err}"
 
 
 def _is_zenoh_error(err: BaseException) -> bool:
@@ -114,12 +123,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     first = args_list[0] if args_list else None
     parser = build_parser(first if first in COMMANDS else None)
     args = parser.parse_args(args_list)
-    problem = _connection_problem(args)
-    if problem is not None:
-        print(f"insetnav {args.command}: {problem}", file=sys.stderr)
-        return EXIT_USAGE
     try:
+        _check_connection(args)
         return int(args.func(args) or 0)
+    except UsageError as err:
+        print(_usage_line(err, args.command), file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
     except Exception as err:  # only zenoh's, e.g. no router to connect to; others propagate

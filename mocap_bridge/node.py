@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 import threading
 import time
 from collections import Counter
@@ -21,6 +20,7 @@ import zenoh
 
 from schemas.bus import Bus, RateLimitedLog, TypedPublisher, open_bus
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace
 from schemas.lifecycle import stop_on_signals
 from schemas.messages import MAX_BODIES, MocapFrame, Pose2D, ProcessStatus
@@ -206,8 +206,7 @@ def run(args: argparse.Namespace) -> int:
             raise MocapError(f"--seed {args.seed}: must be >= 0")
         parse_source_spec(args.source)
     except MocapError as err:
-        print(f"insetnav mocap: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     options = options_from_args(args)
     stop = threading.Event()
     stop_on_signals(stop)

@@ -3,14 +3,16 @@
 Every failure raised on purpose by :mod:`schemas` is a :class:`SchemaError`, so callers at a
 trust boundary can catch one type. :class:`DecodeError` carries a machine-readable ``reason``
 (what an agent counts in ``AgentStatus.rejected``); :class:`ScenarioError` names the file and
-the offending key path.
+the offending key path. :class:`UsageError` is a command line (or a file it names) that
+cannot start a command: ``insetnav`` prints it and exits 2.
 """
 
 from __future__ import annotations
 
 from typing import Final, Literal
 
-__all__ = ["DECODE_REASONS", "DecodeError", "DecodeReason", "ScenarioError", "SchemaError"]
+__all__ = ["DECODE_REASONS", "DecodeError", "DecodeReason", "ScenarioError", "SchemaError",
+           "UsageError"]
 
 DecodeReason = Literal["size", "malformed", "wrong_type", "wrong_version", "invalid"]
 
@@ -46,3 +48,19 @@ class ScenarioError(SchemaError):
         self.source: str = source
         self.path: str = path
         self.problem: str = problem
+
+
+class UsageError(SchemaError):
+    """Bad arguments, or a bad scenario, parameter or config file they name; nothing started.
+
+    Raised with the message alone by a subcommand's ``run(args)``: ``insetnav``'s entry point
+    (``deploy.cli.main``) prints ``insetnav COMMAND: message`` on stderr and exits 2.
+    ``command`` replaces COMMAND (e.g. ``"bench suite --merge"``; ``insetnav bench NAME``
+    fills in ``"bench NAME"``); ``bare`` prints the message alone, without the prefix.
+    """
+
+    def __init__(self, message: str, *, command: str | None = None, bare: bool = False) -> None:
+        super().__init__(message)
+        self.command: str | None = command
+        self.bare: bool = bare
+

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import sys
 import threading
 import time
 from array import array
@@ -38,6 +37,7 @@ import zenoh
 
 from schemas.bus import Bus, Inbox, open_bus
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace
 from schemas.lifecycle import stop_on_signals
 from schemas.messages import (
@@ -425,12 +425,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(args.scenario)
     except (ScenarioError, OSError) as err:
-        print(f"insetnav sim: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from None
     if not 0.0 < args.start_timeout < float("inf"):
-        print(f"insetnav sim: --start-timeout {args.start_timeout}: expected a number > 0 (s)",
-              file=sys.stderr)
-        return 2
+        raise UsageError(f"--start-timeout {args.start_timeout}: expected a number > 0 (s)")
     lockstep = scenario.lockstep if args.lockstep is None else args.lockstep
     options = options_from_args(args)
     stop = threading.Event()

@@ -30,12 +30,12 @@ import numpy as np
 import tomli_w
 import zenoh
 
-from deploy.bench.crowd import free_port, wait_port
+from deploy.bench.common import wait_port
 from deploy.run.launcher import scenario_path
 from deploy.run.processes import insetnav_argv
 from schemas.bus import Bus, Inbox
 from schemas.codec import MAX_PAYLOAD, encode
-from schemas.connect import ConnectOptions, zenoh_config
+from schemas.connect import ConnectOptions, free_port, zenoh_config
 from schemas.keys import KeySpace
 from schemas.messages import (
     AgentStatus,

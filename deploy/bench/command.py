@@ -1,13 +1,17 @@
 """``insetnav bench NAME``: micro-benchmarks, one module per benchmark, imported lazily.
 
 Each module named in :data:`BENCHES` exposes ``add_arguments(parser)`` and
-``run(args) -> int``; its options follow the benchmark's name on the command line.
+``run(args) -> int``; its options follow the benchmark's name on the command line. A
+benchmark reports bad input by raising :class:`schemas.errors.UsageError`; unless it names
+its own command, the message goes out as ``insetnav bench NAME: message`` (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+
+from schemas.errors import UsageError
 
 __all__ = ["BENCHES", "register", "run"]
 
@@ -35,7 +39,12 @@ def run(args: argparse.Namespace) -> int:
         sub_args = parser.parse_args(args.bench_args)
     except SystemExit as exc:  # argparse exits 2 on bad options, 0 on --help
         return int(exc.code or 0)
-    return int(module.run(sub_args))
+    try:
+        return int(module.run(sub_args))
+    except UsageError as err:
+        if err.command is None:
+            err.command = f"bench {args.bench}"
+        raise
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

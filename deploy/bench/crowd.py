@@ -40,9 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import re
-import socket
 import subprocess
 import tempfile
 import time
@@ -52,88 +50,26 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from deploy.bench.sim import int_list, machine_info
+from deploy.bench.common import (
+    ProcSample,
+    child_argvs,
+    int_list,
+    machine_info,
+    proc_sample,
+    role_of,
+    wait_port,
+)
 from deploy.run.processes import insetnav_argv
 from schemas.codec import decode
-from schemas.connect import ConnectOptions, zenoh_config
+from schemas.connect import ConnectOptions, free_port, zenoh_config
 from schemas.errors import DecodeError
 from schemas.keys import DEFAULT_NAMESPACE, KeySpace
 from schemas.messages import AgentStatus
 from sim_world.monitor.scan_answers import read_outcomes, summarize
 
-__all__ = ["ProcSample", "add_arguments", "child_argvs", "free_port", "proc_sample",
-           "role_of", "run", "wait_port"]
+__all__ = ["add_arguments", "positive_seconds", "run", "seconds"]
 
-_TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 _RT = re.compile(r"stepped ([\d.]+) s sim time in ([\d.]+) s wall: ([\d.]+)x real time")
-
-
-@dataclass(frozen=True)
-class ProcSample:
-    """One process at one instant: CPU seconds used so far, RSS and PSS (MB), threads."""
-
-    t: float
-    cpu_s: float
-    rss_mb: float
-    pss_mb: float
-    threads: int
-
-
-def free_port() -> int:
-    """A free TCP port on 127.0.0.1 (for a run's router)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def proc_sample(pid: int) -> ProcSample | None:
-    """Read /proc/PID; None when the process is gone."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-        status = Path(f"/proc/{pid}/status").read_text()
-        try:
-            rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
-        except OSError:
-            rollup = ""
-    except OSError:
-        return None
-    fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) "
-    cpu = (int(fields[11]) + int(fields[12])) / _TICK  # utime, stime
-    rss = _kb(status, "VmRSS") / 1024.0
-    pss = _kb(rollup, "Pss") / 1024.0 if rollup else float("nan")
-    return ProcSample(time.monotonic(), cpu, rss, pss, int(_kb(status, "Threads")))
-
-
-def _kb(text: str, name: str) -> float:
-    m = re.search(rf"^{name}:\s+(\d+)", text, re.MULTILINE)
-    return float(m.group(1)) if m else 0.0
-
-
-def role_of(cmdline: list[str]) -> str | None:
-    """agent | sim_world | mocap_bridge for an ``insetnav`` child's argv; None otherwise."""
-    if "deploy.cli" not in cmdline:
-        return None
-    sub = cmdline[cmdline.index("deploy.cli") + 1:][:1]
-    return {"agent": "agent", "sim": "sim_world", "mocap": "mocap_bridge"}.get(
-        sub[0] if sub else "")
-
-
-def child_argvs(parent: int) -> dict[int, list[str]]:
-    """Direct children of ``parent`` with their command lines (read from /proc)."""
-    out = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            ppid = int(stat[stat.rindex(")") + 2:].split()[1])
-            if ppid != parent:
-                continue
-            argv = (entry / "cmdline").read_bytes().decode().split("\0")
-        except (OSError, ValueError):
-            continue
-        out[int(entry.name)] = argv
-    return out
 
 
 def _children(parent: int) -> dict[int, str]:
@@ -188,17 +124,6 @@ def _usage(watch: _Watch, role: str, warmup_s: float) -> tuple[float, float, flo
     known = [x for x in pss if not math.isnan(x)]
     pss_mb = float(np.median(known)) if known else float("nan")
     return float(np.mean(cpu)), float(np.median(rss)), pss_mb, max(threads)
-
-
-def wait_port(port: int, timeout_s: float) -> bool:
-    """True once something listens on 127.0.0.1:``port`` (False after ``timeout_s``)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as sock:
-            if sock.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.2)
-    return False
 
 
 def _run_case(n: int, duration: float | None, warmup_s: float, out: Path) -> dict[str, object]:

@@ -49,28 +49,19 @@ import numpy as np
 import tomli_w
 
 from deploy.bench.bad_input import render_bad_input, run_bad_input
-from deploy.bench.crowd import free_port
-from deploy.bench.sim import machine_info
-from deploy.bench.suite import (
-    CONTRACT_COLUMNS,
-    Case,
-    execute,
-    metrics_columns,
-    positive_float,
-    positive_int,
-    seed_variant,
-)
+from deploy.bench.common import machine_info, positive_float, positive_int
+from deploy.bench.suite import CONTRACT_COLUMNS, Case, execute, metrics_columns, seed_variant
 from deploy.run.launcher import scenario_path
 from deploy.run.processes import insetnav_argv
+from schemas.connect import free_port
+from schemas.errors import UsageError
 from schemas.faults import faults_from_mapping
 from schemas.scenario import Scenario, ScenarioError, load_scenario
 
 __all__ = ["LEVELS", "RealtimeCase", "add_arguments", "fault_cases", "fault_rows",
            "realtime_argv", "realtime_cases", "run", "run_realtime"]
 
-EXIT_USAGE = 2
-
-#: kind -> three levels (label, [faults] table); the issue's levels where it names them
+#: kind -> three levels (label, [faults] table), mildest first
 LEVELS: dict[str, list[tuple[str, dict[str, Any]]]] = {
     "scan_loss": [(f"{p:.0%}", {"scan": {"loss": p}}) for p in (0.1, 0.3, 0.5)],
     "scan_burst": [(f"{s:g} s bursts", {"scan": {"burst_hz": 0.1, "burst_s": s}})
@@ -287,17 +278,14 @@ def run(args: argparse.Namespace) -> int:
     kinds = args.kinds or list(LEVELS)
     unknown = sorted(set(kinds) - set(LEVELS))
     if unknown:
-        print(f"insetnav bench faults: --kinds: unknown {', '.join(unknown)} "
-              f"(known: {', '.join(LEVELS)})", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(f"--kinds: unknown {', '.join(unknown)} (known: {', '.join(LEVELS)})")
     try:
         tagged_cases = fault_cases(args.scenarios, kinds, args.seeds)
         rt_cases = (realtime_cases(args.realtime_scenarios, kinds, args.realtime_levels,
                                    args.realtime_seeds, args.realtime_duration)
                     if "realtime" in args.parts else [])
     except ScenarioError as err:
-        print(f"insetnav bench faults: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(err)) from err
     started = time.perf_counter()
     if "table" not in args.parts:
         tagged_cases = []

@@ -29,14 +29,14 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from deploy.bench.crowd import free_port, proc_sample
+from deploy.bench.common import machine_info, proc_sample
 from deploy.bench.latency import runtime_cost
 from deploy.bench.planner import make_scene
-from deploy.bench.sim import machine_info
 from deploy.run.processes import ProcessGroup, insetnav_argv
 from deploy.run.router import router_config
 from schemas.codec import encode
-from schemas.connect import ConnectOptions, zenoh_config
+from schemas.connect import ConnectOptions, free_port, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace
 from schemas.messages import Pose2D
 
@@ -129,8 +129,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if not args.seconds > 0:
-        print("--seconds must be > 0", file=sys.stderr)
-        return 2
+        raise UsageError("--seconds must be > 0", bare=True)
     before = machine_info()
     result = measure(args.seconds)
     report = {"machine": before, "loadavg_after": machine_info()["loadavg"], **result}

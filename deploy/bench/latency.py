@@ -33,13 +33,12 @@ import zenoh
 
 from agent.params import NavigatorParams
 from agent.runtime import AgentRuntime
-from deploy.bench.crowd import ProcSample, free_port, proc_sample
+from deploy.bench.common import ProcSample, int_list, machine_info, proc_sample
 from deploy.bench.planner import make_scene
-from deploy.bench.sim import int_list, machine_info
 from deploy.run.processes import ProcessGroup, insetnav_argv
 from deploy.run.router import router_config
 from schemas.codec import decode, encode
-from schemas.connect import ConnectOptions, zenoh_config
+from schemas.connect import ConnectOptions, free_port, zenoh_config
 from schemas.errors import DecodeError, SchemaError
 from schemas.keys import KeySpace, validate_namespace
 from schemas.lifecycle import stop_on_signals

@@ -23,7 +23,6 @@ import argparse
 import contextlib
 import json
 import math
-import sys
 import time
 from collections import defaultdict
 
@@ -37,6 +36,7 @@ from agent.perception.scoring import binned_errors, mode_coverage, truth_labels
 from agent.scan import ScanInput
 from deploy.run.launcher import agent_params, scenario_path
 from deploy.run.offline import run_offline
+from schemas.errors import UsageError
 from schemas.scenario import Scenario, load_scenario
 from sim_world.build import lidar_spec, world_from_scenario
 
@@ -337,13 +337,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         pparams = PerceptionParams.model_validate(json.loads(args.params or "{}"))
     except (ValueError, TypeError) as err:
-        print(f"insetnav bench perception: --params: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(f"--params: {err}") from err
     try:
         args.nav_overrides = dict(json.loads(args.nav or "{}"))
     except (ValueError, TypeError) as err:
-        print(f"insetnav bench perception: --nav: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(f"--nav: {err}") from err
     try:
         if args.closed_loop:
             out: object = _closed_loop_table(args, pparams)
@@ -352,8 +350,7 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 _print_replay(out)  # type: ignore[arg-type]
     except (OSError, ValueError) as err:
-        print(f"insetnav bench perception: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     if args.json:
         print(json.dumps(out))
     return 0

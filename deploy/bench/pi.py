@@ -45,7 +45,7 @@ import numpy as np
 import tomli_w
 import zenoh
 
-from deploy.bench.crowd import free_port
+from deploy.bench.common import machine_info
 from deploy.bench.scan_sequence import (
     CROWDED,
     Recorded,
@@ -54,11 +54,11 @@ from deploy.bench.scan_sequence import (
     build_sequence,
     same_answer,
 )
-from deploy.bench.sim import machine_info
 from deploy.run.processes import ProcessGroup
 from deploy.run.router import router_config
 from schemas.bus import Bus, Inbox
-from schemas.connect import ConnectOptions, zenoh_config
+from schemas.connect import ConnectOptions, free_port, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, LaserScan, PlanInfo, Pose2D, Twist2D
 
@@ -297,12 +297,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     missing = [tool for tool in ("valgrind", "callgrind_control") if shutil.which(tool) is None]
     if missing:
-        print(f"insetnav bench pi needs {' and '.join(missing)} (Debian/Ubuntu: "
-              "apt install valgrind)", file=sys.stderr)
-        return 2
+        raise UsageError(f"insetnav bench pi needs {' and '.join(missing)} (Debian/Ubuntu: "
+                         "apt install valgrind)", bare=True)
     if not (args.seconds > 0 and 0 < args.pose_hz <= 20):
-        print("--seconds must be > 0 and --pose-hz in (0, 20]", file=sys.stderr)
-        return 2
+        raise UsageError("--seconds must be > 0 and --pose-hz in (0, 20]", bare=True)
     built = time.perf_counter()
     sequence = build_sequence(CROWDED)
     build_s = time.perf_counter() - built

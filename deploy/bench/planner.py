@@ -35,8 +35,8 @@ import numpy as np
 from agent.navigator import Navigator
 from agent.params import NavigatorParams, VelocityMode
 from agent.scan import ScanInput
+from deploy.bench.common import machine_info
 from deploy.bench.scan_sequence import CROWDED, ScanSequence, build_sequence, time_per_scan
-from deploy.bench.sim import machine_info
 
 __all__ = ["BenchScene", "PerScan", "add_arguments", "baseline_static", "make_scene",
            "per_scan_report", "run", "time_calls"]

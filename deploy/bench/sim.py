@@ -49,15 +49,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from deploy.bench.common import int_list, machine_info
+from schemas.angles import wrap_angle
+from schemas.errors import UsageError
 from schemas.messages import PlanInfo
 from schemas.scenario import Scenario, ScenarioError, circle_swap_scenario
 from sim_world.build import world_from_scenario
@@ -65,8 +65,8 @@ from sim_world.geometry import disc_clearance_to_map
 from sim_world.lidar.cast import cast_scans, cast_scans_dense
 from sim_world.world import World
 
-__all__ = ["PEAK_RADIUS_M", "add_arguments", "bench_case", "bench_plans", "int_list",
-           "machine_info", "peak_layout", "peak_scenario", "run", "spread"]
+__all__ = ["PEAK_RADIUS_M", "add_arguments", "bench_case", "bench_plans", "peak_layout",
+           "peak_scenario", "run", "spread"]
 
 _STEPS_PER_ROUND = 20  # physics steps between scan rounds (0.2 s at 100 Hz, one scan period)
 #: m: at peak density every robot centre is within this distance of the room's centre
@@ -82,22 +82,6 @@ _PEAK_OMEGA = 0.05
 _PLAN_MARGIN_M = 0.03
 #: m: largest radius of a bench plan (the planner's discs rarely exceed it among others)
 _PLAN_RADIUS_MAX_M = 0.5
-
-
-def machine_info() -> dict[str, object]:
-    """CPU model, cores, OS, Python, numpy and the 1/5/15 min load averages right now."""
-    cpu = platform.processor() or "unknown"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    load = [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None
-    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "numpy": np.__version__, "loadavg": load}
 
 
 def spread(samples_ms: np.ndarray, prefix: str) -> dict[str, float]:
@@ -152,7 +136,7 @@ def peak_layout(n: int, body_radius_m: float, rng: np.random.Generator,
             continue
         xy = pts[inside[:n]] + rng.uniform(-jitter, jitter, (n, 2))
         yaw = np.arctan2(xy[:, 1], xy[:, 0]) + math.pi / 2.0
-        return np.column_stack([xy, np.angle(np.exp(1j * yaw))])
+        return np.column_stack([xy, wrap_angle(yaw)])
     raise ValueError(f"{n} bodies of radius {body_radius_m} m do not fit within {radius_m} m")
 
 
@@ -339,8 +323,7 @@ def run(args: argparse.Namespace) -> int:
         cases = [bench_case(n, b, args.rounds, args.reference_every)
                  for n in args.robots for b in args.beams]
     except (ScenarioError, ValueError) as err:
-        print(f"insetnav bench sim: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     report = {"machine": before, "loadavg_after": machine_info()["loadavg"], "cases": cases}
     if args.json:
         print(json.dumps(report))
@@ -367,17 +350,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"ring: the swap's start ring, slow random arcs; peak: all within {PEAK_RADIUS_M:g} m "
           "of the centre. plans: open in the monitor (min per step); no plans: monitor idle.")
     return 0
-
-
-def int_list(text: str) -> list[int]:
-    """``"8,32,64"`` -> [8, 32, 64]; every entry >= 1 (argparse type)."""
-    try:
-        values = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected integers like 8,32,64, got {text!r}") from exc
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError(f"expected integers >= 1, got {text!r}")
-    return values
 
 
 def _positive(text: str) -> int:

@@ -8,7 +8,7 @@ tick. No recorder: its file and buffers grow by design and would hide the rest.
 The default scenario is ``paper4`` (random starts and goals): its robots keep patrolling,
 whereas ``reshuffle5``'s way back (every path through the centre) jams within a few minutes.
 
-Every ``--sample-s`` seconds the bench reads /proc (:func:`deploy.bench.crowd.proc_sample`)
+Every ``--sample-s`` seconds the bench reads /proc (:func:`deploy.bench.common.proc_sample`)
 for every process of the run: the launcher (with the embedded router), sim_world,
 mocap_bridge and each agent; and it notes the sim time of the newest ``NS/sim/clock``.
 Per process it reports, over a *start window* (``--window-s`` seconds right after a
@@ -39,20 +39,19 @@ import numpy as np
 import tomli_w
 import zenoh
 
-from deploy.bench.crowd import (
+from deploy.bench.common import (
     ProcSample,
     child_argvs,
-    free_port,
+    machine_info,
     proc_sample,
     role_of,
     wait_port,
 )
-from deploy.bench.sim import machine_info
 from deploy.run.launcher import scenario_path
 from deploy.run.processes import insetnav_argv
 from schemas.codec import decode
-from schemas.connect import ConnectOptions, zenoh_config
-from schemas.errors import DecodeError, ScenarioError
+from schemas.connect import ConnectOptions, free_port, zenoh_config
+from schemas.errors import DecodeError, ScenarioError, UsageError
 from schemas.keys import DEFAULT_NAMESPACE, KeySpace
 from schemas.messages import Clock
 from schemas.scenario import Scenario, load_scenario, scenario_from_mapping
@@ -320,8 +319,7 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as err:
         problem = problem or str(err)
     if problem:
-        print(f"insetnav bench soak: {problem}", file=sys.stderr)
-        return 2
+        raise UsageError(problem)
     before = machine_info()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out) if args.out else Path(tmp)

@@ -26,16 +26,16 @@ from typing import Any
 
 import numpy as np
 
-from deploy.bench.sim import machine_info
+from deploy.bench.common import machine_info, positive_float, positive_int
 from deploy.run.launcher import scenario_path
 from deploy.run.offline import run_offline
+from schemas.errors import UsageError
 from schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_from_mapping
 from sim_world.monitor.contract_types import KINDS
 
 __all__ = ["CONTRACT_COLUMNS", "POLICIES", "SUITE", "Case", "add_arguments", "at_fault",
-           "contract_by_kind", "execute", "load_suite", "merge_runs", "metrics_columns",
-           "positive_float", "positive_int", "run", "run_case", "seed_variant", "summarise",
-           "table_one"]
+           "contract_by_kind", "execute", "load_suite", "merge_runs", "metrics_columns", "run",
+           "run_case", "seed_variant", "summarise", "table_one"]
 
 #: the scenario suite, in the order of the tables
 SUITE = ("paper4", "paper5", "paper8", "paper10", "reshuffle5", "swap8", "swap16",
@@ -43,7 +43,6 @@ SUITE = ("paper4", "paper5", "paper8", "paper10", "reshuffle5", "swap8", "swap16
 POLICIES = ("invariant_set", "decoupled")
 #: start perturbation of fixed-layout scenarios for seeds k > 0 (m, rad)
 _JITTER_M, _JITTER_RAD = 0.02, 0.1
-EXIT_USAGE = 2
 #: one column per kind of contract violation (sim_world/monitor/contract_types.py KINDS), in order
 CONTRACT_COLUMNS = tuple(f"contract_{kind}" for kind in KINDS)
 
@@ -342,15 +341,13 @@ def run(args: argparse.Namespace) -> int:
             docs = [_load_doc(Path(f)) for f in args.merge]
             runs, config = merge_runs(docs)
         except (OSError, ValueError, KeyError, TypeError) as err:
-            print(f"insetnav bench suite --merge: {err}", file=sys.stderr)
-            return EXIT_USAGE
+            raise UsageError(str(err), command="bench suite --merge") from err
         _write(args.out, runs, config)
         return 0
     try:
         cases = load_suite(args.scenarios, args.seeds, args.policies, args.duration)
     except (ScenarioError, ValueError) as err:
-        print(f"insetnav bench suite: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(err)) from err
     started = time.perf_counter()
     runs = execute(cases, args.jobs, args.out / "runs.jsonl")
     config = {"seeds": args.seeds, "scenarios": list(args.scenarios),
@@ -388,16 +385,3 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run nothing: combine these suite.json (or runs.jsonl) files "
                         "(later ones win for the same scenario, policy and seed) into --out")
 
-
-def positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value

@@ -12,19 +12,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from deploy.bench.sim import machine_info
-from deploy.bench.suite import POLICIES, Case, execute, positive_float, positive_int, seed_variant
+from deploy.bench.common import machine_info, positive_float, positive_int
+from deploy.bench.suite import POLICIES, Case, execute, seed_variant
+from schemas.errors import UsageError
 from schemas.scenario import ScenarioError, circle_swap_scenario
 
 __all__ = ["add_arguments", "parse_sizes", "run", "swap_rows"]
-
-EXIT_USAGE = 2
-
 
 def parse_sizes(text: str) -> list[int]:
     """``"4,8,16"`` -> [4, 8, 16]; argparse error on anything but positive integers."""
@@ -107,8 +104,7 @@ def run(args: argparse.Namespace) -> int:
                     scenario = scenario.model_copy(update={"duration_s": args.duration})
                 cases += [Case(scenario, policy, k) for policy in args.policies]
     except ScenarioError as err:
-        print(f"insetnav bench swap: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(err)) from err
     started = time.perf_counter()
     runs = execute(cases, args.jobs, args.out / "runs.jsonl")
     rate = cases[0].scenario.sensor.rate_hz

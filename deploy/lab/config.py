@@ -38,6 +38,7 @@ from deploy.lab.acl import (
 )
 from deploy.lab.certs import new_authority
 from schemas.connect import RETRY
+from schemas.errors import UsageError
 from schemas.keys import KeySpace
 
 __all__ = ["DEFAULT_LIMITS", "LabLayout", "client_config", "register", "router_config", "run",
@@ -213,8 +214,7 @@ def run(args: argparse.Namespace) -> int:
         written = write_lab(args.out, KeySpace(args.namespace), _ids(args.robots), layout,
                             tools=_ids(args.tools), humans=_ids(args.humans), limits=limits)
     except (LabConfigError, ValueError, OSError) as err:
-        print(f"insetnav lab-config: {err}")
-        return 2
+        raise UsageError(str(err)) from err
     print(f"router: insetnav router --config {args.out / 'router.json5'}")
     for user, path in written.items():
         print(f"{user:>16}: --zenoh-config {path}")

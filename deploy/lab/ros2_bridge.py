@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import sys
 import threading
 import time
 from collections import Counter
@@ -42,6 +41,7 @@ from deploy.lab.ros2_msgs import (
 )
 from schemas.bus import Inbox, RateLimitedLog, TypedPublisher, open_bus
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace, validate_id
 from schemas.lifecycle import stop_on_signals
 from schemas.messages import EStop, LaserScan, Twist2D
@@ -313,8 +313,7 @@ def run(args: argparse.Namespace) -> int:
                                       "endpoint like tcp/127.0.0.1:7447") from None
             ros_config.insert_json5("scouting/multicast/enabled", "false")
     except (Ros2BridgeError, ValueError) as err:
-        print(f"insetnav ros2-bridge: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     options = options_from_args(args)
     stop = threading.Event()
     stop_on_signals(stop)

@@ -24,6 +24,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
 from deploy.errors import Ros2BridgeError, Ros2DecodeError
+from schemas.angles import wrap_angle
 from schemas.messages import MAX_BEAMS, LaserScan
 
 __all__ = ["SCAN_TYPE", "TWIST_STAMPED_TYPE", "TWIST_TYPE", "Distro", "Mount", "SensorLimits",
@@ -90,10 +91,6 @@ def sanitise_ranges(ranges: np.ndarray, limits: SensorLimits) -> np.ndarray:
     return r
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.pi - np.mod(np.pi - a, _TWO_PI)
-
-
 def to_base_frame(ranges: np.ndarray, angle_min: float, angle_increment: float,
                   mount: Mount) -> tuple[np.ndarray, float]:
     """Resample a scan taken at ``mount`` onto rays from the base origin.
@@ -119,7 +116,7 @@ def to_base_frame(ranges: np.ndarray, angle_min: float, angle_increment: float,
     py = mount.y + r_hit * np.sin(beam)
     rho = np.where(finite, np.hypot(px, py), r)
     # beam directions stay put unless a hit is nearer than the offset
-    beta = np.where(finite, beam + _wrap(np.arctan2(py, px) - beam), beam)
+    beta = np.where(finite, beam + wrap_angle(np.arctan2(py, px) - beam), beam)
     theta = angle_min + mount.yaw + angle_increment * np.arange(n)
     full_turn = n * angle_increment >= _TWO_PI - 1e-6
     if full_turn:  # angles on one turn starting at the first output ray
@@ -186,7 +183,7 @@ def make_scan_decoder(distro: Distro, limits: SensorLimits, mount: Mount,
         if inc < 0.0:  # clockwise: the same beams counter-clockwise
             ranges, a0, inc = ranges[::-1], a0 + (n - 1) * inc, -inc
         base, a_base = to_base_frame(sanitise_ranges(ranges, limits), a0, inc, mount)
-        a_base = math.remainder(a_base, _TWO_PI)
+        a_base = wrap_angle(a_base)
         return LaserScan(
             stamp=stamp, frame_id=frame_id, angle_min=a_base,
             angle_max=a_base + (n - 1) * inc, angle_increment=inc,

@@ -2,9 +2,9 @@
 
 What the file holds (topics):
 
-* ``/NS/...``: every message of the key space (DESIGN.md) on its own key, as JSON with a
-  JSON Schema named by the message's ``TYPE_TAG`` (``insetnav/WorldState``, ...). Non-finite
-  scan ranges are ``null`` there; the ``/scan/ID`` copy keeps them.
+* ``/NS/...``: every message of the key space (deploy/docs/contract.md) on its own key, as
+  JSON with a JSON Schema named by the message's ``TYPE_TAG`` (``insetnav/WorldState``, ...).
+  Non-finite scan ranges are ``null`` there; the ``/scan/ID`` copy keeps them.
 * ``/scene/bodies``, ``/scene/plans``, ``/scene/goals``, ``/scene/static``: foxglove.SceneUpdate
   (discs, heading arrows, ids; invariant sets, waypoints; goals; walls and obstacles).
 * ``/tf``: foxglove.FrameTransforms ``world -> ID/base_link -> ID/base_scan`` from the poses.
@@ -41,6 +41,7 @@ from pydantic_core import core_schema
 from deploy.record import scene
 from schemas.bus import Bus, Inbox, open_bus
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace
 from schemas.lifecycle import stop_on_signals
 from schemas.messages import (
@@ -68,7 +69,6 @@ _log = logging.getLogger("insetnav.record")
 SCENARIO_ATTACHMENT: Final = "scenario.toml"
 #: unread samples kept per key before the oldest is dropped (the loop drains every 50 ms)
 _BACKLOG: Final = 4096
-_EXIT_USAGE: Final = 2
 
 
 class _ArraysAsLists(GenerateJsonSchema):
@@ -285,23 +285,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
     if args.out.is_dir():
-        print(f"insetnav record: --out {args.out} is a folder, not a file", file=sys.stderr)
-        return _EXIT_USAGE
+        raise UsageError(f"--out {args.out} is a folder, not a file")
     if args.out.exists() and not args.force:
-        print(f"insetnav record: --out {args.out} exists (use --force to overwrite)",
-              file=sys.stderr)
-        return _EXIT_USAGE
+        raise UsageError(f"--out {args.out} exists (use --force to overwrite)")
     try:
         _load_world(args.scenario)
     except (ScenarioError, OSError) as err:
-        print(f"insetnav record: --scenario: {err}", file=sys.stderr)
-        return _EXIT_USAGE
+        raise UsageError(f"--scenario: {err}") from err
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        print(f"insetnav record: --out {args.out}: cannot create its folder: {err.strerror}",
-              file=sys.stderr)
-        return _EXIT_USAGE
+        raise UsageError(f"--out {args.out}: cannot create its folder: {err.strerror}") from err
     options = options_from_args(args)
     stop = threading.Event()
     stop_on_signals(stop)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from deploy.errors import DeployError
+from schemas.errors import UsageError
 from schemas.messages import AgentStatus, Goal, Message, PlanInfo, SimEvent, WorldState
 from schemas.scenario import Scenario, ScenarioError, scenario_from_mapping
 from sim_world.geometry import StaticMap, make_static_map
@@ -45,7 +45,6 @@ RUN_MCAP: Final = "run.mcap"
 _SCENARIO_ATTACHMENT: Final = "scenario.toml"  # deploy.record.recorder.SCENARIO_ATTACHMENT
 _WANTED: Final[dict[str, type[Message]]] = {
     m.TYPE_TAG: m for m in (WorldState, PlanInfo, Goal, AgentStatus, SimEvent)}
-_EXIT_USAGE: Final = 2
 
 
 class ReportError(DeployError):
@@ -143,7 +142,8 @@ def _planner_summary(rec: Recording) -> dict:
 
 
 def recompute_metrics(rec: Recording) -> dict:
-    """The metrics.json document of the recorded ground truth (DESIGN.md "Run outputs")."""
+    """The metrics.json document of the recorded ground truth (deploy/docs/contract.md,
+    "Run outputs")."""
     if not rec.states:
         raise ReportError("the recording has no ground truth (no sim/state messages)")
     ids: list[str] = []
@@ -231,8 +231,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         written = report_run(args.run, args.out)
     except (ReportError, ScenarioError) as err:
-        print(f"insetnav report: {err}", file=sys.stderr)
-        return _EXIT_USAGE
+        raise UsageError(str(err)) from err
     recorded = json.loads(written[0].read_text())
     runtime_file = written[0].with_name("metrics.json")
     if runtime_file != written[0]:

@@ -21,6 +21,7 @@ from deploy.errors import DeployError
 from deploy.record.recorder import SceneLogger, bridge
 from schemas.bus import open_bus
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace
 from schemas.lifecycle import stop_on_signals
 from schemas.scenario import ScenarioError, load_scenario
@@ -32,7 +33,6 @@ _log = logging.getLogger("insetnav.viz")
 DEFAULT_PORT: Final = 8765
 _HOST: Final = "127.0.0.1"  # loopback only: the viewer is for this machine
 _REPUBLISH_S: Final = 1.0
-_EXIT_USAGE: Final = 2
 
 
 class VizError(DeployError):
@@ -73,14 +73,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(message)s")
     if not 0 < args.port < 65536:
-        print(f"insetnav viz: --port {args.port}: not a port", file=sys.stderr)
-        return _EXIT_USAGE
+        raise UsageError(f"--port {args.port}: not a port")
     if args.scenario is not None:
         try:
             load_scenario(args.scenario)
         except ScenarioError as err:
-            print(f"insetnav viz: {err}", file=sys.stderr)
-            return _EXIT_USAGE
+            raise UsageError(str(err)) from err
     options = options_from_args(args)
     stop = threading.Event()
     stop_on_signals(stop)

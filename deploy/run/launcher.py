@@ -32,7 +32,7 @@ from deploy.run.processes import ProcessGroup, insetnav_argv
 from deploy.run.router import router_config
 from schemas.bus import Bus, Inbox
 from schemas.connect import DEFAULT_NAMESPACE
-from schemas.errors import SchemaError
+from schemas.errors import SchemaError, UsageError
 from schemas.faults import load_faults
 from schemas.keys import KeySpace, validate_namespace
 from schemas.lifecycle import stop_on_signals
@@ -49,7 +49,6 @@ __all__ = ["Patrol", "RunPlan", "agent_params", "prepare_run", "register", "run"
            "run_session"]
 
 DEFAULT_SCENARIO = "reshuffle5"
-EXIT_USAGE = 2
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -369,20 +368,17 @@ def _argument_problem(args: argparse.Namespace) -> str | None:
 def run(args: argparse.Namespace) -> int:
     problem = _argument_problem(args)
     if problem is not None:
-        print(f"insetnav up: {problem}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(problem)
     try:
         scenario = _load(args)
     except (ScenarioError, ValueError) as err:
-        print(f"insetnav up: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(err)) from err
     for robot in scenario.robots:
         try:
             agent_params(scenario, robot)
         except InvalidParamsError as err:
-            print(f"insetnav up: scenario {scenario.name!r}, [agent] of robot {robot.id}: "
-                  f"{err}", file=sys.stderr)
-            return EXIT_USAGE
+            raise UsageError(f"scenario {scenario.name!r}, [agent] of robot {robot.id}: "
+                             f"{err}") from err
     out_dir = args.out or Path("runs") / f"{scenario.name}-{datetime.now():%Y%m%d-%H%M%S}"
     # Lockstep may run slower than real time when the machine is loaded; allow for it.
     wall_timeout = scenario.duration_s * (6.0 if scenario.lockstep else 1.5) + 60.0

@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import sys
 import time
 
 from schemas.bus import Inbox, open_bus
 from schemas.connect import ConnectOptions, add_connect_args, options_from_args, zenoh_config
+from schemas.errors import UsageError
 from schemas.keys import KeySpace, validate_id
 from schemas.messages import WORLD_LIMIT_M, AgentStatus, EStop, Goal
 
@@ -36,8 +36,7 @@ def _goal(args: argparse.Namespace) -> int:
             raise ValueError(f"--tolerance {args.tolerance}: expected a finite number > 0 (m)")
         goal = Goal(stamp=time.time(), x=args.x, y=args.y, tolerance=args.tolerance)
     except ValueError as err:
-        print(f"insetnav goal: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     options = _one_shot(options_from_args(args))
     keys = KeySpace(options.namespace)
     with open_bus(zenoh_config(options), keys) as bus:
@@ -66,8 +65,7 @@ def _stop(args: argparse.Namespace) -> int:
         if len(reason) > _MAX_REASON:
             raise ValueError(f"--reason: {len(reason)} characters, at most {_MAX_REASON}")
     except ValueError as err:
-        print(f"insetnav stop: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     with open_bus(zenoh_config(options), keys) as bus:
         bus.latched_publisher(key, EStop).put(EStop(stamp=time.time(), engaged=engaged,
                                                     reason=reason))
@@ -78,9 +76,7 @@ def _stop(args: argparse.Namespace) -> int:
 
 def _status(args: argparse.Namespace) -> int:
     if not 0.0 <= args.wait <= _MAX_WAIT_S:
-        print(f"insetnav status: --wait {args.wait}: expected 0-{_MAX_WAIT_S:g} s",
-              file=sys.stderr)
-        return 2
+        raise UsageError(f"--wait {args.wait}: expected 0-{_MAX_WAIT_S:g} s")
     options = _one_shot(options_from_args(args))
     keys = KeySpace(options.namespace)
     with open_bus(zenoh_config(options), keys) as bus:

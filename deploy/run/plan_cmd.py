@@ -1,6 +1,6 @@
 """``insetnav plan``: one planning instance on a scan file, to answer "why did my robot go there?".
 
-The scan is JSON with the LaserScan fields of DESIGN.md; ``ranges`` is a list in
+The scan is JSON with the LaserScan fields of deploy/docs/contract.md; ``ranges`` is a list in
 which ``null`` reads as NaN and the strings ``"inf"`` / ``"-inf"`` as infinities;
 optional ``velocities`` is a list of ``[vx, vy]`` per beam (m/s over ground, scan
 frame). The scan's ``range_min`` / ``range_max`` describe the sensor and override
@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +21,9 @@ from agent.errors import NavigatorError
 from agent.params import NavigatorParams, load_params, params_from_mapping
 from agent.planner import Planner, PlanResult
 from agent.scan import ScanInput
+from schemas.errors import UsageError
 
 __all__ = ["ScanFileError", "load_scan_file", "plan_report", "register", "run"]
-
-EXIT_USAGE = 2
 
 _REQUIRED = ("angle_min", "angle_increment", "ranges")
 _OPTIONAL = (
@@ -152,8 +150,7 @@ def run(args: argparse.Namespace) -> int:
         goal = np.array(args.goal, dtype=float)
         result = Planner(params).plan(scan, goal, 0.0)
     except (ScanFileError, NavigatorError) as err:
-        print(f"insetnav plan: {err}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(err)) from err
     if args.json:
         print(json.dumps(plan_report(result, params)))
     else:

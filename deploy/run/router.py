@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 import threading
 from pathlib import Path
 
 import zenoh
 
 from schemas.connect import SHARED_MEMORY_OFF
+from schemas.errors import UsageError
 from schemas.lifecycle import stop_on_signals
 
 __all__ = ["register", "router_config", "run"]
@@ -58,21 +58,18 @@ def _endpoint_problem(endpoint: str) -> str | None:
 def run(args: argparse.Namespace) -> int:
     if args.config:
         if not Path(args.config).is_file():
-            print(f"insetnav router: --config {args.config}: no such file", file=sys.stderr)
-            return 2
+            raise UsageError(f"--config {args.config}: no such file")
         where = f"--config {args.config}"
     else:
         problem = _endpoint_problem(args.listen)
         if problem is not None:
-            print(f"insetnav router: --listen {args.listen}: {problem}", file=sys.stderr)
-            return 2
+            raise UsageError(f"--listen {args.listen}: {problem}")
         where = f"--listen {args.listen}"
     try:
         config = (zenoh.Config.from_file(args.config) if args.config
                   else router_config(args.listen))
     except zenoh.ZError as err:
-        print(f"insetnav router: {where}: {_message(err)}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{where}: {_message(err)}") from None
     stop = threading.Event()
     stop_on_signals(stop)
     with zenoh.open(config) as session:

@@ -38,7 +38,7 @@ import zenoh
 from schemas.bus import Bus, Inbox, RateLimitedLog, open_bus
 from schemas.codec import encode
 from schemas.connect import add_connect_args, options_from_args, zenoh_config
-from schemas.errors import SchemaError
+from schemas.errors import SchemaError, UsageError
 from schemas.keys import KeySpace, validate_id
 from schemas.lifecycle import stop_on_signals
 from schemas.messages import Clock, SimEvent, Twist2D, WorldState
@@ -288,27 +288,22 @@ def run(args: argparse.Namespace) -> int:
         options = options_from_args(args)
         keys = KeySpace(options.namespace)
     except SchemaError as err:
-        print(f"insetnav human: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from err
     spawn = tuple(args.spawn) if args.spawn is not None else None
     if spawn is not None and not all(math.isfinite(v) for v in spawn):
-        print("insetnav human: --spawn needs 3 finite numbers", file=sys.stderr)
-        return 2
+        raise UsageError("--spawn needs 3 finite numbers")
     for name, value in (("--radius", args.radius), ("--rate", args.rate),
                         ("--wait", args.wait)):
         if not (math.isfinite(value) and value > 0.0):
-            print(f"insetnav human: {name} must be > 0", file=sys.stderr)
-            return 2
+            raise UsageError(f"{name} must be > 0")
     script = None
     if args.script is not None:
         try:
             script = parse_script(args.script.read_text(), str(args.script))
         except (OSError, SimError) as err:
-            print(f"insetnav human: {err}", file=sys.stderr)
-            return 2
+            raise UsageError(str(err)) from err
     elif not sys.stdin.isatty():
-        print("insetnav human: --keyboard needs a terminal on stdin", file=sys.stderr)
-        return 2
+        raise UsageError("--keyboard needs a terminal on stdin")
     stop = threading.Event()
     stop_on_signals(stop)
     signal.signal(signal.SIGHUP, lambda *_: stop.set())

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from deploy.bench.crowd import proc_sample, role_of
+from deploy.bench.common import proc_sample, role_of
 from deploy.cli import main
 
 

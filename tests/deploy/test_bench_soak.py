@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.bench.crowd import ProcSample
+from deploy.bench.common import ProcSample
 from deploy.bench.soak import growth_pct, soak_scenario, window_stats
 from deploy.cli import main
 from schemas.errors import ScenarioError

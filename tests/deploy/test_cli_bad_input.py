@@ -20,16 +20,13 @@ from pathlib import Path
 
 import pytest
 
+from schemas.connect import free_port
+
 REPO = Path(__file__).resolve().parents[2]
 TOKEN = f"clibad{uuid.uuid4().hex[:8]}"  # in every namespace and file name used here
-#: a loaded 2-core machine starts an interpreter in 1-3 s; a started session would wait far longer
-QUICK_S = 25.0
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
+#: a loaded 2-core machine starts an interpreter in 1-10 s; a started session waits for its
+#: router for ever (the run is cut at 120 s)
+QUICK_S = 60.0
 
 
 VALID_WORLD = '[world]\nbounds = [-2.0, -2.0, 2.0, 2.0]\n'
@@ -61,7 +58,6 @@ class Case:
     names: tuple[str, ...]
     port: bool = False
     absent: str | None = None
-    stream: str = "stderr"
 
 
 UP = "up {d}/%s --headless --no-record --port {p} --namespace {n} --out {d}/run_{n}"
@@ -150,9 +146,9 @@ CASES: dict[str, Case] = {
                               ("range_min",)),
     "ros2-bridge-ros-connect": Case("ros2-bridge --robot r1 --ros-connect nowhere",
                                     ("--ros-connect",)),
-    # lab-config errors go to stdout until tests/deploy/test_lab_config.py reads stderr
+    # insetnav lab-config
     "lab-config-robots": Case("lab-config --robots 'a b' --out {d}/lab_{n}", ("invalid id",),
-                              absent="lab_{n}", stream="stdout"),
+                              absent="lab_{n}"),
     # insetnav human
     "human-radius": Case("human --id h1 --script {d}/missing.txt --radius -1", ("--radius",)),
     "human-script-missing": Case("human --id h1 --script {d}/missing.txt", ("missing.txt",)),
@@ -184,7 +180,7 @@ class Outcome:
 def _run(case: Case, folder: Path, index: int) -> Outcome:
     import shlex
 
-    port, namespace = _free_port(), f"{TOKEN}_{index}"
+    port, namespace = free_port(), f"{TOKEN}_{index}"
     argv = shlex.split(case.argv.format(d=folder, p=port, n=namespace))
     if argv[0] in _CLIENTS and not {"--connect", "--zenoh-config"} & set(argv):
         # should the check not hold, connect to nobody rather than to a session on 7447
@@ -218,7 +214,7 @@ def _listening(port: int) -> bool:
 def test_bad_input_exits_2_naming_it_and_starts_nothing(case_id: str, outcomes) -> None:
     folder, results = outcomes
     case, out = CASES[case_id], results[case_id]
-    message = out.stderr if case.stream == "stderr" else out.stdout
+    message = out.stderr
     everything = out.stdout + out.stderr
     assert out.code == 2, everything
     assert "Traceback" not in everything, everything
@@ -250,7 +246,7 @@ def test_no_process_of_these_cases_is_left(outcomes) -> None:
 def test_an_unreachable_router_is_a_clear_run_time_error_not_bad_input() -> None:
     result = subprocess.run(
         [sys.executable, "-m", "deploy.cli", "status", "--wait", "0", "--connect",
-         f"tcp/127.0.0.1:{_free_port()}"], cwd=REPO, capture_output=True, text=True,
+         f"tcp/127.0.0.1:{free_port()}"], cwd=REPO, capture_output=True, text=True,
         timeout=60)
     assert result.returncode == 1
     assert "Traceback" not in result.stderr

@@ -170,7 +170,7 @@ def test_cli_exit_codes(tmp_path: Path, capsys):
     assert cli_main(["lab-config", "--robots", "no good", "--out", str(tmp_path / "x")]) == 2
     assert cli_main(["lab-config", "--robots", "a", "--port", "0",
                      "--out", str(tmp_path / "y")]) == 2
-    assert "insetnav lab-config" in capsys.readouterr().out
+    assert "insetnav lab-config" in capsys.readouterr().err
 
 
 def test_the_shipped_example_router_config_matches_the_generator():

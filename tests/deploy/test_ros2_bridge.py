@@ -24,7 +24,7 @@ from deploy.lab.ros2_msgs import (
     to_base_frame,
 )
 from schemas.messages import EStop, Twist2D
-from tests.integration.conftest import children, free_port, router  # noqa: F401  # fixtures
+from tests.integration.conftest import children, router  # noqa: F401  # fixtures
 
 STORES = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
 
