@@ -48,14 +48,15 @@ from schemas.messages import (
     Twist2D,
 )
 from schemas.scenario import Scenario, ScenarioError, load_scenario
-from sim_world.build import lidar_spec, world_from_scenario
+from sim_world.build import world_from_scenario
 from sim_world.commands import CommandGate
-from sim_world.inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
+from sim_world.inject import Delivery, FrameDelivery, ScanDelivery
 from sim_world.ledger import AnswerLedger
 from sim_world.monitor.metrics import is_planner_call, planner_compute
 from sim_world.monitor.scan_answers import ScanAnswers
 from sim_world.outputs import SimOutputs
 from sim_world.people.membership import Liveness, People
+from sim_world.wire import SensorWire
 from sim_world.world import World
 
 __all__ = ["main", "register", "run"]
@@ -82,7 +83,6 @@ class SimNode:
         self.robot_ids = [r.id for r in scenario.robots]
         self._started_wall = time.monotonic()
         self._next_status = self._started_wall
-        spec = lidar_spec(scenario)
         keys = self.keys
         # Lockstep matches answers by stamp, so none may be overwritten by a later command
         # (e.g. an agent's watchdog stop) before this loop has read it.
@@ -101,14 +101,8 @@ class SimNode:
         self.answers = ScanAnswers(sink=self.out.scan_answer)  # scan_answers.csv
         self.people = People(bus, scenario, world, self.live, self.out.event_pub)
         bus.liveliness_token(keys.alive("sim", "world"))
-        mocap_hz = scenario.sim.lockstep_mocap_hz if lockstep else scenario.sim.mocap_hz
-        self._frame_every = max(1, round(scenario.sim.physics_hz / mocap_hz))
-        self._pending_scans: list[str] = []
-        # what the wire delivers: through the fault layer when the scenario has faults
-        self.injector = (FaultInjector(scenario.faults, spec.range_min, spec.range_max,
-                                       np.random.default_rng(fault_seed(scenario)))
-                         if scenario.faults.active() else None)
-        self._outbox: list[Delivery] = []
+        # what the sensors put on the wire and when (shared with deploy/run/offline.py)
+        self.wire = SensorWire.for_scenario(scenario, lockstep)
         self.ledger = AnswerLedger()
         self._unadopted: list[tuple[str, PlanInfo]] = []
         self._compute_ms = array("d")  # every plan's time; 8 bytes each, for long runs
@@ -116,7 +110,6 @@ class SimNode:
         self.wall: Counter[str] = Counter()
         self._state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
         self._state_due = False
-        self._frame_number = 0
         self.gate = CommandGate(world, self.keys, self.people, lockstep, self._on_plan,
                                 self.answers)
 
@@ -133,7 +126,7 @@ class SimNode:
         self.out.status_pub.put(ProcessStatus(
             stamp=self.world.t, process="sim", uptime_s=now - self._started_wall,
             received=dict(self.inbox.received), rejected=dict(rejected),
-            published={"mocap_frame": self._frame_number, "step": self.world.step_index}))
+            published={"mocap_frame": self.wire.frame_number, "step": self.world.step_index}))
 
     def _on_plan(self, key: str, msg: PlanInfo) -> None:
         rid = self.keys.robot_id_of(key)
@@ -203,33 +196,19 @@ class SimNode:
     def _capture_frame(self) -> None:
         """The mocap system sees every body now; the frame goes out through the faults."""
         snap = self.world.snapshot()
-        self._frame_number += 1
-        if self.injector is not None:
-            self.injector.frame(self.world.t, self._frame_number, snap.ids, snap.poses)
-        else:
-            self._outbox.append(FrameDelivery(self.world.t, self._frame_number, snap.ids,
-                                              snap.poses, np.zeros(len(snap.ids), bool)))
+        self.wire.capture_frame(self.world.t, snap.ids, snap.poses)
 
     def _capture_scans(self, due_scans: list[str]) -> None:
         due = [rid for rid in due_scans if rid in self.out.scan_pubs]
-        if not due:
-            return
-        t = self.world.t
-        for rid, row in zip(due, self.world.scans(due), strict=True):
-            if self.injector is not None:
-                self.injector.scan(rid, t, row)
-            else:
-                self._outbox.append(ScanDelivery(rid, t, row))
+        if due:
+            self.wire.capture_scans(self.world.t, due, self.world.scans(due))
 
     def _released(self) -> list[Delivery]:
-        out, self._outbox = self._outbox, []
-        if self.injector is not None:
-            out.extend(self.injector.due(self.world.t))
-        return out
+        return self.wire.released(self.world.t)
 
     @property
     def frames_captured(self) -> int:
-        return self._frame_number
+        return self.wire.frame_number
 
     def _deliver_lockstep(self, scans: list[str], stop: threading.Event) -> None:
         """Publish what the wire releases now; wait for the answers it makes certain.
@@ -304,17 +283,13 @@ class SimNode:
         t0 = clock()
         self.publish_status()
         self.people.sync()
-        frame_step = world.step_index % self._frame_every == 0
+        frame_step = self.wire.frame_due(world.step_index)
         self._state_due = world.step_index % self._state_every == 0
         if self.lockstep:
-            # Scans wait for the next frame (at most one mocap period), so that every agent
-            # has its pose at the scan stamp exactly and no step costs an extra round trip.
-            self._pending_scans.extend(r for r in world.due_scans()
-                                       if r not in self._pending_scans)
-            scans: list[str] = []
+            # a due scan waits for the next frame (sim_world.wire)
+            scans = self.wire.lockstep_scans(world.step_index, world.due_scans())
             if frame_step:
                 self._capture_frame()
-                scans, self._pending_scans = self._pending_scans, []
             t1 = clock()
             self.wall["sensors"] += t1 - t0
             self._deliver_lockstep(scans, stop)

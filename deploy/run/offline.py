@@ -22,9 +22,10 @@ from mocap_bridge.convert import FrameFilter
 from schemas.messages import LaserScan, MocapFrame, PlanInfo, Pose2D, Twist2D
 from schemas.scenario import Scenario
 from sim_world.build import lidar_spec, world_from_scenario
-from sim_world.inject import Delivery, FaultInjector, FrameDelivery, ScanDelivery, fault_seed
+from sim_world.inject import FrameDelivery, ScanDelivery
 from sim_world.ledger import AnswerLedger
 from sim_world.monitor.metrics import planner_compute
+from sim_world.wire import SensorWire
 from sim_world.world import World
 
 __all__ = ["DeliveryObserver", "OfflineResult", "run_offline"]
@@ -91,50 +92,32 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
         params = params_from_mapping({**agent_params(scenario, robot), **(params_override or {})})
         runtimes[robot.id] = AgentRuntime(robot.id, params, time.perf_counter,
                                           goal=(robot.goal[0], robot.goal[1]))
-    frame_every = max(1, round(scenario.sim.physics_hz / scenario.sim.lockstep_mocap_hz))
-    injector = (FaultInjector(scenario.faults, spec.range_min, spec.range_max,
-                              np.random.default_rng(fault_seed(scenario)))
-                if scenario.faults.active() else None)
+    wire = SensorWire.for_scenario(scenario, lockstep=True)  # the schedule sim_world runs
     frames = FrameFilter()
     ledger = AnswerLedger()
     unadopted: list[tuple[str, PlanInfo]] = []
     state_every = max(1, round(scenario.sim.physics_hz / scenario.sim.state_hz))
     result = OfflineResult(metrics={})
     statuses: dict[str, int] = {}
-    frame_number = 0
-    pending_scans: list[str] = []
     while not world.all_arrived() and world.t < scenario.duration_s:
         t = world.t
-        released: list[Delivery] = []
-        # as sim_world in lockstep: a scan waits for the next mocap frame
-        pending_scans.extend(r for r in world.due_scans() if r in runtimes
-                             and r not in pending_scans)
-        due: list[str] = []
-        if world.step_index % frame_every == 0:
-            due, pending_scans = pending_scans, []
+        due = wire.lockstep_scans(world.step_index, (r for r in world.due_scans()
+                                                     if r in runtimes))
+        if wire.frame_due(world.step_index):
             snap = world.snapshot()
-            frame_number += 1
             poses = snap.poses.copy()
             if pose_noise_std > 0.0:
                 poses[:, :2] += noise_rng.normal(0.0, pose_noise_std, (len(poses), 2))
-            if injector is None:
-                released.append(FrameDelivery(t, frame_number, snap.ids, poses,
-                                              np.zeros(len(poses), bool)))
-            else:
-                injector.frame(t, frame_number, snap.ids, poses)
-        for rid, row in zip(due, world.scans(due) if due else [], strict=True):
-            if injector is None:
-                released.append(ScanDelivery(rid, t, row))
-            else:
-                injector.scan(rid, t, row)
-        if injector is not None:
-            released.extend(injector.due(t))
+            wire.capture_frame(t, snap.ids, poses)
+        if due:
+            wire.capture_scans(t, due, world.scans(due))
+        released = wire.released(t)
         plans: list[tuple[str, PlanInfo]] = []
         for item in released:
             if isinstance(item, ScanDelivery):
-                ledger.hold(item)  # as sim_world: out once the pose at its stamp is
+                ledger.hold(item)  # out once the pose at its stamp is (AnswerLedger)
             else:
-                for rid, plan in unadopted:  # as sim_world: plans take effect with a frame
+                for rid, plan in unadopted:  # plans take effect with a frame, as in sim_world
                     world.on_plan(rid, plan)
                 unadopted.clear()
                 plans += _deliver_frame(item, runtimes, world, frames, observer)
@@ -164,6 +147,6 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
     rejected = sum(result.rejected.values())
     result.metrics = world.report(planner=planner, messages={"rejected": rejected})
     result.statuses = statuses
-    result.faults = dict(injector.counts) if injector is not None else {}
+    result.faults = dict(wire.injector.counts) if wire.injector is not None else {}
     result.wall_s = time.perf_counter() - started
     return result
