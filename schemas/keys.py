@@ -1,4 +1,6 @@
-"""Zenoh key expressions of the key space (DESIGN.md "Key space"), built and parsed in one place.
+"""Zenoh key expressions of the key space, built and parsed in one place.
+
+The key space is described in deploy/docs/contract.md, "Key space".
 
 Ids (robots, humans, process roles) are ``[A-Za-z0-9_-]{1,64}``, so they never contain
 ``/``, ``*``, ``$`` or ``?`` and cannot widen a key expression. The namespace is one or more

@@ -1,4 +1,5 @@
-"""Scenario files (DESIGN.md "Scenario files"): strict TOML -> frozen, validated models.
+"""Scenario files: strict TOML -> frozen, validated models (deploy/docs/contract.md,
+"Scenario files").
 
 Unknown keys anywhere are errors, and every error names the source and the key path, e.g.
 ``swap8.toml: [world].obstcles: unknown key`` or ``robots[2].start: expected 3 numbers``.

@@ -8,14 +8,9 @@ import numpy as np
 
 from sim_world.errors import InvalidInputError
 
-__all__ = ["clip_commands", "holonomic_step", "unicycle_kernel", "unicycle_step", "wrap_angle"]
+__all__ = ["clip_commands", "holonomic_step", "unicycle_kernel", "unicycle_step"]
 
 _EPS = float(np.finfo(np.float64).eps)
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Wrap angles (rad) to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), 2.0 * np.pi)
 
 
 def unicycle_step(state: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:

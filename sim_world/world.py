@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 
+from schemas.angles import wrap_angle
 from sim_world.errors import DuplicateBodyError, SimError, UnknownBodyError, WorldConfigError
 from sim_world.geometry import StaticMap, disc_clearance_to_map, free_spawn_pose
 from sim_world.lidar.cast import cast_scans
@@ -25,7 +26,7 @@ from sim_world.monitor.contract import PlanLike as ContractPlan
 from sim_world.monitor.metrics import CollisionEvent, MetricsAccumulator
 from sim_world.people.social import Discs, make_social_force
 from sim_world.people.walkers import WaypointWalker, waypoint_velocity
-from sim_world.physics import unicycle_kernel, wrap_angle
+from sim_world.physics import unicycle_kernel
 
 __all__ = ["BodySpec", "World", "WorldSnapshot"]
 
@@ -346,7 +347,8 @@ class World:
         self.contract.on_plan(robot_id, plan, self.t)
 
     def report(self, planner: dict, messages: dict) -> dict:
-        """metrics.json (DESIGN.md) plus ``contract_violations`` and the ``contract`` detail."""
+        """metrics.json plus ``contract_violations`` and the ``contract`` detail
+        (deploy/docs/contract.md, "Run outputs")."""
         out = self.metrics.to_dict(planner=planner, messages=messages)
         if self.contract is not None:
             contract = self.contract.summary()

@@ -1,8 +1,8 @@
-"""Runtime check of the invariant-set contract against ground truth (issue 8; pure, no I/O).
+"""Runtime check of the invariant-set contract against ground truth (pure, no I/O).
 
-Each planning instance (a PlanInfo) adopts the disc ``L = {q : |q - W| <= R0}`` (NAVIGATOR_MATH
-sections 1-2). The contract has two halves, checked here on the sim's true body positions at
-every physics step:
+Each planning instance (a PlanInfo) adopts the disc ``L = {q : |q - W| <= R0}``
+(deploy/docs/navigator.md sections 1-3; deploy/docs/safety.md section 4). The contract has
+two halves, checked here on the sim's true body positions at every physics step:
 
 * **self containment** (``left_set``): from adoption until the robot's next plan is adopted its
   true centre obeys ``|p(t) - W| <= max(R0, |p(t_a) - W|) + tol``. ``t_a`` is the first step

@@ -346,7 +346,8 @@ class MetricsAccumulator:
         self._ab[rows] = bc
 
     def to_dict(self, planner: dict, messages: dict) -> dict:
-        """The metrics.json document of DESIGN.md (infinite clearances become None)."""
+        """The metrics.json document (deploy/docs/contract.md, "Run outputs"); infinite
+        clearances become None."""
         robots = {}
         for rid, row in self._row.items():
             reached = float(self._reached_at[row])

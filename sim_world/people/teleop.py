@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from schemas.angles import wrap_angle
 from schemas.keys import KeySpace
 from schemas.messages import BodyState, WorldState
 from sim_world.errors import WorldConfigError
@@ -222,5 +223,5 @@ def script_command(script: Script, t: float, pose: tuple[float, float, float] | 
     if math.hypot(gx - x, gy - y) <= ARRIVE_M:
         return script_command(script, t, pose, index + 1)
     err = math.atan2(gy - y, gx - x) - yaw
-    err = math.atan2(math.sin(err), math.cos(err))
+    err = wrap_angle(err)
     return speed * max(0.0, math.cos(err)), _TURN_GAIN * err, index, False

@@ -3,7 +3,7 @@
 zenoh 1.x has its shared-memory transport on by default: a session gets a 16 MB pool for its
 puts over 3 KB to local peers, and a receiver maps the pool of every local sender, resident in
 full. A PlanInfo of 360 beams is 3.1 KB, so with 64 agents the sim mapped 64 pools: ~1 GB of
-the 1.35 GB RSS that issue 9's crowd bench measured. Here a few plan publishers (sessions of
+the 1.35 GB RSS the crowd bench once measured. Here a few plan publishers (sessions of
 their own with zenoh's default, shared memory on, as a third-party tool's would be) feed one
 real sim process; once it has counted their plans, its shared resident memory (``RssShmem`` in
 /proc) must stay far below one pool. Every config insetnav builds turns shared memory off.

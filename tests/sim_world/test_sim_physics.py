@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from schemas.angles import wrap_angle
 from sim_world.errors import InvalidInputError
-from sim_world.physics import clip_commands, holonomic_step, unicycle_step, wrap_angle
+from sim_world.physics import clip_commands, holonomic_step, unicycle_step
 
 
 def rk4_unicycle(state: np.ndarray, v: float, w: float, dt: float, n: int = 400) -> np.ndarray:
