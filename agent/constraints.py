@@ -1,6 +1,6 @@
 """D(theta_n): the largest safe invariant-set radius along every candidate direction.
 
-NAVIGATOR_MATH section 2. A candidate disc has centre ``d u_n`` and radius d. A point
+deploy/docs/navigator.md section 3. A candidate disc has centre ``d u_n`` and radius d. A point
 Q is clear of it, inflated by r, iff ``|Q|^2 - r^2 > 2 d (Q.u_n + r)``. With
 ``h(Q) = 2 (Q.u_n + r) / (|Q|^2 - r^2)`` (for ``|Q| > r``) that reads ``d < 1/h``
 when ``h > 0`` and "always" otherwise, so
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.npkernels import c_einsum
 from agent.params import VelocityMode
 from agent.scan import MeasurementSet
 
@@ -116,7 +115,7 @@ def _swept_pairs(
 def _h_matrix(basis: np.ndarray, lifted: np.ndarray) -> np.ndarray:
     """(N, K) h for every pair; einsum, because BLAS dgemm with an inner size of 3 is
     several times slower on the machines we measured."""
-    return c_einsum("nk,km->nm", basis, lifted)
+    return np.einsum("nk,km->nm", basis, lifted)
 
 
 def _split(

@@ -1,4 +1,5 @@
-"""Bounded feedback controller F(R, psi; W) of paper eq. 2-4 (NAVIGATOR_MATH section 1).
+"""Bounded feedback controller F(R, psi; W) of paper eq. 2-4 (deploy/docs/navigator.md
+section 7).
 
 ``R = |p - W|`` and ``psi = wrap(yaw - atan2(p - W))``. The law makes
 ``psi' = -K2 sqrt|sigma| sgn(sigma)`` exactly (the second omega term cancels the
@@ -15,6 +16,7 @@ import numpy as np
 
 from agent.errors import InvalidParamsError
 from agent.params import omega_bound_factor
+from schemas.angles import wrap_angle
 
 __all__ = [
     "Controller",
@@ -22,7 +24,6 @@ __all__ = [
     "choose_reverse",
     "make_controller",
     "make_fleet_controller",
-    "wrap_angle",
 ]
 
 
@@ -36,18 +37,6 @@ class FleetController(Protocol):
     def __call__(
         self, poses: np.ndarray, waypoints: np.ndarray, reverse: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles (rad) to (-pi, pi]."""
-    w = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
-    return w
-
-
-def _wrap_scalar(a: float) -> float:
-    """:func:`wrap_angle` of one float, bit for bit (Python's float % is numpy's np.mod:
-    fmod, then the divisor's sign), without numpy's per-call overhead."""
-    return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
 def choose_reverse(pose: np.ndarray, waypoint: np.ndarray, forward_only: bool) -> bool:
@@ -154,7 +143,7 @@ def make_controller(
         dx = float(pose[0]) - float(waypoint[0])
         dy = float(pose[1]) - float(waypoint[1])
         r = math.hypot(dx, dy)
-        psi = _wrap_scalar(float(pose[2]) - math.atan2(dy, dx))
+        psi = wrap_angle(float(pose[2]) - math.atan2(dy, dx))
         sgn_psi = 1.0 if psi >= 0.0 else -1.0
         cos_psi = math.cos(psi)
         if forward_only:

@@ -39,6 +39,7 @@ __all__ = [
 ]
 
 _EMPTY = np.zeros(0)
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -83,11 +84,6 @@ def _check_gains(g: DecoupledGains) -> None:
                                  "and heading_step_rad at most pi/4")
 
 
-def _wrap(a: float) -> float:
-    """a (rad) wrapped to [-pi, pi] (the sign at exactly pi does not matter here)."""
-    return math.remainder(a, 2.0 * math.pi)
-
-
 def lookahead_point(position: np.ndarray, start: np.ndarray, goal: np.ndarray,
                     lookahead: float) -> np.ndarray:
     """The pursuit target (2,) m: ``lookahead`` beyond the closest point of the segment.
@@ -118,7 +114,8 @@ def pure_pursuit(pose: np.ndarray, target: np.ndarray, goal_distance: float, v_m
     dist = math.hypot(dx, dy)
     if dist == 0.0:
         return 0.0, 0.0
-    alpha = _wrap(math.atan2(dy, dx) - float(pose[2]))
+    # math.remainder (exact), not wrap_angle: wrap_angle's rounding changes the runs' bits
+    alpha = math.remainder(math.atan2(dy, dx) - float(pose[2]), _TWO_PI)
     if abs(alpha) > gains.turn_in_place_rad:
         return 0.0, float(np.clip(gains.k_heading * alpha, -w_max, w_max))
     kappa = 2.0 * math.sin(alpha) / dist
@@ -173,6 +170,8 @@ def avoid(points: np.ndarray, v: float, omega: float, desired: float, goal_dista
     if not free.any():
         free = travel > gains.stop_m
     if free.any():
+        # [-pi, pi) by np.remainder, not schemas.angles.wrap_angle: the two round
+        # differently and break ties at pi the other way, which changes the baseline's runs
         offset = np.remainder(headings[free] - desired + np.pi, 2.0 * np.pi) - np.pi
         cost = np.abs(offset) + np.where(offset * side < 0.0, gains.hysteresis_rad, 0.0)
         heading = float(headings[free][np.argmin(cost)])
@@ -208,7 +207,8 @@ def make_decoupled_controller(r_body: float, v_max: float, w_max: float,
         target = lookahead_point(pose[:2], start, goal, gains.lookahead_m)
         goal_distance = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
         v, omega = pure_pursuit(pose, target, goal_distance, v_max, w_max, gains)
-        desired = _wrap(math.atan2(target[1] - pose[1], target[0] - pose[0]) - float(pose[2]))
+        desired = math.remainder(math.atan2(target[1] - pose[1], target[0] - pose[0])
+                                 - float(pose[2]), _TWO_PI)  # exact, as in pure_pursuit
         c, s = math.cos(pose[2]), math.sin(pose[2])
         rel = points_world - pose[:2]
         local = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1)

@@ -17,6 +17,7 @@ from agent.errors import InvalidGoalError
 from agent.params import NavigatorParams
 from agent.scan import MeasurementSet, ScanInput, measurement_points
 from agent.waypoint import closest_on_rays, side_step
+from schemas.angles import wrap_angle
 
 __all__ = ["STATUSES", "PlanResult", "Planner", "validate_goal"]
 
@@ -86,7 +87,7 @@ def _mover_ahead(ms: MeasurementSet, bearing: float, distance: float) -> bool:
     pts = ms.points[movers]
     near = np.hypot(pts[:, 0], pts[:, 1]) <= distance
     rel = np.arctan2(pts[:, 1], pts[:, 0]) - bearing
-    rel = np.pi - np.mod(np.pi - rel, 2.0 * np.pi)
+    rel = wrap_angle(rel)
     return bool(np.count_nonzero(near & (np.abs(rel) <= _YIELD_SECTOR)))
 
 

@@ -16,22 +16,17 @@ row, each newer than the last by at most ``chain_gap_s``, the buffer starts over
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Literal
 
 import numpy as np
 
+from schemas.angles import wrap_angle
+
 __all__ = ["PoseBuffer", "PoseVerdict"]
 
 #: what :meth:`PoseBuffer.offer` says of a pose: None is accepted as the newest
 PoseVerdict = Literal["out_of_order", "stamp_jump", "rebased"] | None
-
-
-def _wrap(angle: float) -> float:
-    """Wrap to (-pi, pi]."""
-    wrapped = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 class PoseBuffer:
@@ -86,7 +81,7 @@ class PoseBuffer:
 
     def _append(self, stamp: float, x: float, y: float, yaw: float) -> None:
         self._stamps.append(stamp)
-        self._poses.append((x, y, _wrap(yaw)))
+        self._poses.append((x, y, wrap_angle(float(yaw))))
 
     def at(self, stamp: float, max_gap_s: float) -> np.ndarray | None:
         """Pose ``[x, y, yaw]`` at ``stamp``, interpolated linearly (yaw on the short arc).
@@ -115,5 +110,5 @@ class PoseBuffer:
         x0, y0, a0 = self._poses[i - 1]
         x1, y1, a1 = self._poses[i]
         s = (stamp - t0) / (t1 - t0)
-        yaw = _wrap(a0 + s * _wrap(a1 - a0))
+        yaw = wrap_angle(a0 + s * wrap_angle(a1 - a0))
         return np.array([x0 + s * (x1 - x0), y0 + s * (y1 - y0), yaw])

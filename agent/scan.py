@@ -1,6 +1,6 @@
 """Scan preprocessing: REP-117 ranges and per-beam velocities to measurement points.
 
-Rules (NAVIGATOR_MATH section 2): ``+inf`` or a reading beyond ``range_max`` is a
+Rules (deploy/docs/navigator.md section 2): ``+inf`` or a reading beyond ``range_max`` is a
 static sensing-limit point at ``range_max`` (the set must stay inside what was
 sensed); ``-inf`` or a reading below ``range_min`` is an obstacle at
 ``range_min``; NaN and negative finite readings are invalid and dropped, and a
@@ -17,6 +17,7 @@ import numpy as np
 
 from agent.errors import InvalidScanError
 from agent.params import NavigatorParams
+from schemas.angles import wrap_angle
 
 __all__ = ["MAX_BEAMS", "MeasurementSet", "ScanInput", "measurement_points"]
 
@@ -58,7 +59,7 @@ class ScanInput:
 def _beam_angles(n: int, angle_min: float, angle_increment: float) -> np.ndarray:
     """A LiDAR's beam angles are the same scan after scan: computed once per layout."""
     a = angle_min + angle_increment * np.arange(n, dtype=float)
-    out = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    out = wrap_angle(a)
     out.flags.writeable = False
     return out
 

@@ -1,4 +1,4 @@
-"""Waypoint selection on the feasible set (NAVIGATOR_MATH section 3, paper eq. 7-8).
+"""Waypoint selection on the feasible set (deploy/docs/navigator.md section 4, paper eq. 11-12).
 
 The feasible centres on ray n are ``s u_n, 0 <= s <= D_n``; the closest to the
 goal T is ``s* = clamp(T.u_n, 0, D_n)``, and W is the closest of those over n.
@@ -7,6 +7,8 @@ goal T is ``s* = clamp(T.u_n, 0, D_n)``, and W is the closest of those over n.
 from __future__ import annotations
 
 import numpy as np
+
+from schemas.angles import wrap_angle
 
 __all__ = ["closest_on_rays", "right_side_mask", "side_step"]
 
@@ -45,7 +47,7 @@ def right_side_mask(directions: np.ndarray, goal_bearing: float) -> np.ndarray:
     Used by the stall fallback: every robot passing on its own right breaks the
     symmetry of face-to-face encounters without any coordination.
     """
-    rel = np.pi - np.mod(np.pi - (directions - goal_bearing), 2.0 * np.pi)
+    rel = wrap_angle(directions - goal_bearing)
     return rel < 0.0
 
 
@@ -58,7 +60,7 @@ def side_step(
     ``s * (1 + cos(rel_n))``: long moves first, towards the goal where possible,
     backing off to the right (never straight back) when pressed against an obstacle.
     """
-    rel = np.pi - np.mod(np.pi - (directions - goal_bearing), 2.0 * np.pi)
+    rel = wrap_angle(directions - goal_bearing)
     s = np.minimum(D, step)
     score = np.where(rel < 0.0, s * (1.0 + np.cos(rel)), 0.0)
     n = int(score.argmax())

@@ -1,4 +1,4 @@
-"""Perception of moving neighbours from the robot's own scans (issue 4).
+"""Perception of moving neighbours from the robot's own scans (deploy/docs/perception.md).
 
 Public surface: :class:`PerceptionParams`, :class:`Perception` and its per-beam
 output :class:`BeamMotion`. Pure: no I/O, no clock, no global state.

@@ -17,14 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.npkernels import batched_solve
-
 __all__ = ["DiscFit", "fit_discs", "tangent_radius"]
 
 _DAMPING = 1e-3
-
-
-_solve = batched_solve  # every system is positive definite by construction (below)
 
 
 @dataclass(frozen=True)
@@ -84,7 +79,7 @@ def fit_discs(points: np.ndarray, groups: np.ndarray, n_groups: int, r_ref: np.n
         g[:, 0, 0] = np.bincount(groups, jx * e, n_groups)
         g[:, 1, 0] = np.bincount(groups, jy * e, n_groups)
         g[:, 2, 0] = np.bincount(groups, e, n_groups) - weight * (r - r_ref)
-        step = _solve(a, g)
+        step = np.linalg.solve(a, g)  # positive definite: damped normal equations
         cx, cy = cx + step[:, 0, 0], cy + step[:, 1, 0]
         r = np.minimum(np.maximum(r + step[:, 2, 0], r_min), r_max)
     d = np.hypot(x - cx[groups], y - cy[groups])

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.npkernels import c_einsum
 from agent.perception.errors import InvalidPerceptionInputError
 from agent.perception.fit import fit_discs, tangent_radius
 from agent.perception.params import PerceptionParams
@@ -25,9 +24,10 @@ from agent.perception.segment import (
     body_candidates,
     clusters_in,
     scan_geometry,
-    structure_mask,
 )
 from agent.perception.tracker import Tracker
+from agent.perception.walls import structure_mask
+from schemas.angles import wrap_angle
 
 __all__ = ["BeamMotion", "Perception", "TrackSnapshot"]
 
@@ -223,7 +223,7 @@ class Perception:
             vel = t.x[rows, 2:]
             speed = np.hypot(vel[:, 0], vel[:, 1])
             u = vel / np.where(speed > 0.0, speed, 1.0)[:, None]
-            speed_std = np.sqrt(np.maximum(c_einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
+            speed_std = np.sqrt(np.maximum(np.einsum("ci,cij,cj->c", u, t.p[rows, 2:, 2:], u),
                                            0.0))
             confirmed = tracked & t.confirmed[rows]
             untrusted = tracked & (~confirmed | (speed > p.max_speed_mps))
@@ -247,6 +247,6 @@ class Perception:
 def _half_widths(angles: np.ndarray, runs: Runs) -> np.ndarray:
     """Half the angular width (C,) rad of every run, counting half a beam spacing beyond
     each edge beam (the silhouette edge lies between the edge beam and the next)."""
-    span = np.abs(np.pi - np.mod(np.pi - (angles[runs.last] - angles[runs.first]), 2.0 * np.pi))
+    span = np.abs(wrap_angle(angles[runs.last] - angles[runs.first]))
     step = span / np.maximum(runs.sizes - 1, 1)
     return 0.5 * (span + step)

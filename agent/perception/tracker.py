@@ -10,50 +10,16 @@ before they reach this module.
 
 from __future__ import annotations
 
-import importlib.machinery
-import importlib.util
 import math
-import os
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy
+from scipy.optimize import linear_sum_assignment
 
-from agent.npkernels import c_einsum
 from agent.perception.params import PerceptionParams
 
 __all__ = ["TrackTable", "Tracker", "associate", "cv_matrices", "cv_predict", "innovation_costs",
            "kf_update"]
-
-def _load_linear_sum_assignment() -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """scipy's Hungarian solver, without ``import scipy.optimize``.
-
-    ``from scipy.optimize import linear_sum_assignment`` runs all of scipy.optimize's
-    ``__init__`` (scipy.linalg, scipy.sparse, ...): about 0.5 s of an agent's 0.9 s
-    start-up, paid by every agent of a fleet starting at once. The solver itself is the
-    compiled module ``scipy.optimize._lsap``, which needs only numpy; it is loaded from
-    its file (the same function object scipy.optimize re-exports). Should scipy move it,
-    the public import is the fallback.
-    """
-    name = "scipy.optimize._lsap"
-    spec = importlib.machinery.PathFinder.find_spec(
-        name, [os.path.join(os.path.dirname(scipy.__file__), "optimize")])
-    if spec is not None and spec.loader is not None:
-        try:
-            module = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(module)
-            return module.linear_sum_assignment
-        except (ImportError, AttributeError):
-            pass
-    from scipy.optimize import linear_sum_assignment
-    return linear_sum_assignment
-
-
-linear_sum_assignment = _load_linear_sum_assignment()
-
-
-
 
 #: cost given to gated-out pairs; any finite cost above every gate works
 _FORBIDDEN = 1e9
@@ -96,7 +62,7 @@ def kf_update(x: np.ndarray, p: np.ndarray, z: np.ndarray,
     s_inv[:, 1, 0] = s_inv[:, 0, 1]
     s_inv /= det[:, None, None]
     gain = p[:, :, :2] @ s_inv  # (K, 4, 2) = P H^T S^-1
-    x_new = x + c_einsum("kij,kj->ki", gain, z - x[:, :2])
+    x_new = x + np.einsum("kij,kj->ki", gain, z - x[:, :2])
     p_new = p - gain @ p[:, :2, :]  # K S K^T = K H P
     return x_new, 0.5 * (p_new + p_new.transpose(0, 2, 1))
 

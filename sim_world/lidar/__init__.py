@@ -1,4 +1,4 @@
 """The simulated 2-D LiDAR: its spec and precomputed geometry (:mod:`sim_world.lidar.spec`),
 the ray casts (:mod:`sim_world.lidar.cast`) and the pruned kernels behind them
-(:mod:`sim_world.lidar.prune`, :mod:`sim_world.lidar.few`).
+(:mod:`sim_world.lidar.prune`).
 """

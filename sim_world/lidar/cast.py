@@ -8,10 +8,10 @@ Work is proportional to what each beam can hit: for every (robot, primitive) pai
 primitive's angular interval as seen from the robot (padded by
 :data:`sim_world.lidar.spec.ANGLE_PAD`) selects the beams to intersect, and only those (robot,
 beam, primitive) triples are evaluated, with the same elementwise kernels as the brute-force
-:func:`cast_scans_dense` (robots x beams x primitives), which is kept as the reference the
-fast path is tested and benchmarked against.
-The pruning and the kernels live in :mod:`sim_world.lidar.prune` (and, for scans of few
-robots, :mod:`sim_world.lidar.few`).
+:func:`cast_scans_dense` (robots x beams x primitives). The dense cast is not used by the
+simulation: it is the oracle the tests hold the fast path to (value for value) and the baseline of
+the ``insetnav bench sim`` comparison. The pruning and the kernels live in
+:mod:`sim_world.lidar.prune`.
 """
 
 from __future__ import annotations

@@ -1,35 +1,35 @@
 """The pruned LiDAR path: which (robot, beam, primitive) triples to evaluate, and the kernels.
 
-Split from :mod:`sim_world.lidar.cast`, which keeps the sensor model, the public entry points and
-the brute-force reference. A scan of a few robots evaluates a few thousand triples, so its
-cost is the fixed count of numpy calls, not arithmetic: :class:`ScanGeometry` holds what
-depends only on the beam layout and the map (beam angles, segment edges and lengths, the
-map's coordinate scale); up to ``FEW_PAIRS`` candidate (robot, primitive) pairs the pairs
-and beam runs are worked out in Python floats (:mod:`sim_world.lidar.few`), beyond that as
-arrays (:func:`_vector_runs`: discs and segments expanded in one pass, per-pair values
-gathered with one ``take`` per kind); the per-triple kernels are numpy in both cases.
+Split from :mod:`sim_world.lidar.cast`, which keeps the sensor model, the public entry points
+and the brute-force :func:`~sim_world.lidar.cast.cast_scans_dense`. :class:`ScanGeometry`
+holds what depends only on the beam layout and the map (beam angles, segment edges and
+lengths, the map's coordinate scale); the (robot, primitive) pairs within reach and the runs
+of beams their angular intervals cover are worked out as arrays (:func:`_vector_runs`: discs
+and segments expanded in one pass, per-pair values gathered with one ``take`` per kind), and
+only those triples go through the elementwise kernels.
 
-Every value that reaches the output is computed by the same elementwise expressions, on the
-same operands, as before this split (gathers and reorderings only move values), and the
-triples reach ``np.minimum.at`` in the same order (discs, segments off their line, segments
-through the sensor; each pair's run, then each pair's wrapped piece), so results are equal
-bit for bit, signed zeros included.
+The kernels are the dense path's, on the same operands, so every range equals the dense
+path's (tests/sim_world/test_sim_perf_lidar.py); only the sign of a zero range may differ,
+as the minimum is taken in another order. The triples reach ``np.minimum.at`` in a fixed
+order (discs, segments off their line, segments through the sensor; each pair's run, then
+each pair's wrapped piece), so a scan's bytes do not depend on the call.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim_world.lidar.few import COLLINEAR, CROSSING, DISC, FEW_PAIRS, Group, few_runs
 from sim_world.lidar.spec import ScanGeometry
 
-if TYPE_CHECKING:
-    pass
-
 __all__ = ["crossing_t", "disc_t", "pruned_ranges", "segment_t"]
+
+# kernel of a group of triples: disc_t on [relx, rely, c]; crossing_t on [ax, ay, ex, ey,
+# elen, cross(a, e)] (sensor off the segment's line); segment_t on the first five
+DISC, CROSSING, COLLINEAR = 0, 1, 2
+#: (kernel, first triple, end triple, per-triple values (k, T)), in minimum.at order
+Group = tuple[int, int, int, np.ndarray]
 
 _TWO_PI = 2.0 * math.pi
 # |cross(direction, edge)| below this (relative to the edge length) means ray || segment
@@ -39,15 +39,8 @@ _PARALLEL_EPS = 1e-12
 _NEAR_REL = 1e-6
 
 
-def pruned_ranges(
-    p: np.ndarray, d: np.ndarray, idx: np.ndarray, geo: ScanGeometry, few: bool | None = None
-) -> np.ndarray:
-    """(R, B) float64 true ranges (inf: no return) of checked poses, discs, self indices.
-
-    few: work out pairs and runs in Python (True) or as arrays (False); None: Python up to
-    ``FEW_PAIRS`` candidate (robot, primitive) pairs, R (K + C + S). Both give the same
-    bits (test_sim_perf_lidar_paths.py).
-    """
+def pruned_ranges(p: np.ndarray, d: np.ndarray, idx: np.ndarray, geo: ScanGeometry) -> np.ndarray:
+    """(R, B) float64 true ranges (inf: no return) of checked poses, discs, self indices."""
     n_r, beams = p.shape[0], geo.beams
     theta = p[:, 2:3] + geo.angles[None, :]
     dirs = np.empty((2, n_r * beams))
@@ -61,11 +54,9 @@ def pruned_ranges(
     tol = _NEAR_REL * scale
     reach = geo.cutoff + tol
     rounds = np.vstack([d, geo.circles]) if geo.circles.shape[0] else d
-    pairs = n_r * (rounds.shape[0] + geo.sx.shape[0])
-    if pairs == 0:
+    if rounds.shape[0] + geo.sx.shape[0] == 0:
         return out.reshape(n_r, beams)
-    runs = few_runs if (pairs <= FEW_PAIRS if few is None else few) else _vector_runs
-    flat, groups = runs(p, rounds, idx, geo, reach, tol)
+    flat, groups = _vector_runs(p, rounds, idx, geo, reach, tol)
     dd = np.take(dirs, flat, axis=1)  # not dirs[:, flat]: that is several times slower
     ts = []
     for kind, t0, t1, v in groups:
@@ -85,7 +76,12 @@ def _vector_runs(
     p: np.ndarray, rounds: np.ndarray, idx: np.ndarray, geo: ScanGeometry, reach: float,
     tol: float,
 ) -> tuple[np.ndarray, list[Group]]:
-    """The triples to evaluate, pairs and runs computed as arrays (for many pairs)."""
+    """Flat (robot * B + beam) index of every triple to evaluate, and the groups of triples.
+
+    p (R, 3) poses, rounds (K, 3) discs then map circles, idx (R,) own body (-1: none);
+    reach: m, primitives farther than this are skipped; tol: m, closer than this the
+    sensor takes every beam.
+    """
     # per kind: kernel values (k, P), robot (P,), [yaw, start, width] (3, P), every beam (P,)
     kinds = []
     if rounds.shape[0]:

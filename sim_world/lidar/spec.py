@@ -1,8 +1,8 @@
 """The LiDAR's beam layout and sensor model, and what a scan precomputes from them and the map.
 
 Plain data with no ray casting, so that every other LiDAR module can import it:
-:mod:`sim_world.lidar.cast` casts, :mod:`sim_world.lidar.prune` and :mod:`sim_world.lidar.few`
-select what each beam can hit.
+:mod:`sim_world.lidar.cast` casts, :mod:`sim_world.lidar.prune` selects what each beam can
+hit.
 """
 
 from __future__ import annotations
@@ -107,7 +107,6 @@ class ScanGeometry:
     ey: np.ndarray
     e2: np.ndarray
     elen: np.ndarray
-    seg_rows: tuple[tuple[float, ...], ...]  # (sx, sy, ex, ey, e2, elen) per segment
 
     @classmethod
     def build(cls, spec: LidarSpec, smap: StaticMap) -> ScanGeometry:
@@ -117,13 +116,11 @@ class ScanGeometry:
         map_abs = max(_max_abs(smap.circles[:, :2]), _max_abs(segs))
         inc = spec.angle_increment
         sx, sy, e2, elen = segs[:, 0].copy(), segs[:, 1].copy(), ex * ex + ey * ey, np.hypot(ex, ey)
-        rows = tuple(zip(*(v.tolist() for v in (sx, sy, ex, ey, e2, elen)), strict=True))
         return cls(spec=spec, smap=smap, angles=spec.angles(), beams=spec.beams,
                    inc=inc if inc > 0.0 else 1.0, single=not inc > 0.0,
                    off0=spec.angle_min + ANGLE_PAD, pad2=2.0 * ANGLE_PAD,
                    cutoff=spec.range_max + _NOISE_SIGMAS * spec.noise_std, map_abs=map_abs,
-                   circles=smap.circles, sx=sx, sy=sy, ex=ex, ey=ey, e2=e2, elen=elen,
-                   seg_rows=rows)
+                   circles=smap.circles, sx=sx, sy=sy, ex=ex, ey=ey, e2=e2, elen=elen)
 
     def fits(self, spec: LidarSpec, smap: StaticMap) -> bool:
         return self.spec is spec and self.smap is smap

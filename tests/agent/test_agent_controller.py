@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from agent.controller import choose_reverse, make_controller, make_fleet_controller, wrap_angle
+from agent.controller import choose_reverse, make_controller, make_fleet_controller
 from agent.errors import InvalidParamsError
 from agent.params import NavigatorParams
+from schemas.angles import wrap_angle
 
 DT = 1e-3
 

@@ -6,10 +6,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from agent.constraints import direction_basis
 from agent.errors import InvalidParamsError, InvalidScanError
 from agent.params import NavigatorParams, load_params, params_from_mapping
 from agent.scan import ScanInput, measurement_points
+from agent.waypoint import closest_on_rays
 
 
 def test_rep117_rules() -> None:
@@ -82,3 +86,25 @@ def test_load_toml(tmp_path) -> None:
         load_params(h)
     with pytest.raises(InvalidParamsError, match="cannot read"):
         load_params(tmp_path / "missing.toml")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 720), st.floats(-7.0, 7.0), st.floats(-0.1, 0.1),
+       st.integers(0, 2**32 - 1))
+def test_cached_beam_basis_is_the_direction_basis(n: int, angle_min: float, step: float,
+                                                  seed: int) -> None:
+    """The per-layout cache of beam angles and [cos, sin, 1] rows is what computing them
+    for these directions gives, bit for bit, and the waypoint choice is the same with it."""
+    scan = ScanInput(ranges=np.ones(n), angle_min=angle_min, angle_increment=step)
+    want = angle_min + step * np.arange(n)
+    assert np.all(np.abs(np.remainder(scan.angles() - want + math.pi, 2 * math.pi)
+                         - math.pi) < 1e-12)
+    assert np.all((scan.angles() > -math.pi) & (scan.angles() <= math.pi))
+    bearing = float(np.random.default_rng(seed).uniform(-np.pi, np.pi))
+    directions = np.append(scan.angles(), bearing)
+    basis = np.concatenate([scan.basis(), direction_basis(directions[-1:])])
+    assert np.array_equal(basis, direction_basis(directions))
+    d = np.random.default_rng(seed).uniform(0.0, 3.0, n + 1)
+    goal = np.array([np.cos(bearing), np.sin(bearing)]) * 2.0
+    assert closest_on_rays(directions, d, goal, basis=basis) == closest_on_rays(directions, d,
+                                                                                goal)

@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.perception.params import PerceptionParams
-from agent.perception.segment import body_candidates, clusters, is_full_turn, structure_mask
+from agent.perception.segment import body_candidates, clusters, is_full_turn
+from agent.perception.walls import structure_mask
 
 P = PerceptionParams()
 B = 360

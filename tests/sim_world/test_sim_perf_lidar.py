@@ -1,10 +1,12 @@
-"""The pruned LiDAR path against the brute-force one it replaced, bit for bit.
+"""The pruned LiDAR path against the brute-force cast, value for value.
 
-``_old_cast`` is the robots x beams x primitives implementation as it stood before the
-pruning (verbatim kernels), so the fast path is compared with code it shares nothing with
-but the sensor model. Worlds are built to stress the pruning: sensors on walls and wall
+``cast_scans_dense`` intersects every beam with every primitive (robots x beams x
+primitives at once); ``cast_scans`` intersects only the beams whose angle can reach a
+primitive within range. Both are checked for geometry against ray marching in
+test_sim_lidar.py; here worlds are built to stress the pruning: sensors on walls and wall
 lines, beams exactly along walls, sensors inside or on the rim of discs, grazing beams,
-partial fields of view, a single beam, and primitives just beyond range_max.
+partial fields of view, a single beam, and primitives just beyond range_max. A kept
+:class:`ScanGeometry` built for another map must not be used.
 """
 
 from __future__ import annotations
@@ -16,89 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_world.geometry import StaticMap, make_static_map
-from sim_world.lidar.cast import _sensor_model, cast_scans, cast_scans_dense
-from sim_world.lidar.spec import LidarSpec
-
-_PARALLEL_EPS = 1e-12
-
-
-def _old_cast(poses, spec, discs, self_index, smap, rng):
-    p = np.asarray(poses, dtype=np.float64)
-    d = np.asarray(discs, dtype=np.float64).reshape(-1, 3)
-    idx = np.asarray(self_index, dtype=np.int64).reshape(-1)
-    origins = p[:, :2]
-    theta = p[:, 2:3] + spec.angles()[None, :]
-    directions = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-    disc_mask = np.arange(d.shape[0])[None, :] != idx[:, None]
-    ranges = _ray_disc_ranges(origins, directions, d, disc_mask)
-    circles = smap.circles
-    if circles.shape[0]:
-        all_circles = np.ones((p.shape[0], circles.shape[0]), dtype=bool)
-        ranges = np.minimum(ranges, _ray_disc_ranges(origins, directions, circles, all_circles))
-    segs = smap.segments
-    if segs.shape[0]:
-        all_segs = np.ones((p.shape[0], segs.shape[0]), dtype=bool)
-        ranges = np.minimum(ranges, _ray_segment_ranges(origins, directions, segs, all_segs))
-    return _sensor_model(ranges, spec, rng)
-
-
-def _ray_disc_ranges(
-    origins: np.ndarray, directions: np.ndarray, discs: np.ndarray, candidate: np.ndarray
-) -> np.ndarray:
-    """Nearest entry distance of each ray into any candidate disc; 0 if the origin is inside.
-
-    origins (R, 2), directions (R, B, 2) unit, discs (K, 3), candidate (R, K) bool -> (R, B).
-    """
-    r_count, b_count = directions.shape[:2]
-    if discs.shape[0] == 0:
-        return np.full((r_count, b_count), np.inf)
-    rel = discs[None, :, :2] - origins[:, None, :]  # (R, K, 2)
-    c = np.sum(rel * rel, axis=-1) - discs[None, :, 2] ** 2  # (R, K) < 0: origin inside
-    b = np.einsum("rbi,rki->rbk", directions, rel)  # (R, B, K) projection of centre on ray
-    disc = b * b - c[:, None, :]
-    hit = (disc >= 0.0) & (b >= 0.0)
-    t = b - np.sqrt(np.where(hit, disc, 0.0))
-    inside = (c <= 0.0)[:, None, :]
-    t = np.where(inside, 0.0, np.where(hit, np.maximum(t, 0.0), np.inf))
-    t = np.where(candidate[:, None, :], t, np.inf)
-    return t.min(axis=-1)
-
-
-def _ray_segment_ranges(
-    origins: np.ndarray, directions: np.ndarray, segments: np.ndarray, candidate: np.ndarray
-) -> np.ndarray:
-    """Nearest intersection distance of each ray with any candidate segment.
-
-    origins (R, 2), directions (R, B, 2) unit, segments (S, 4), candidate (R, S) -> (R, B).
-    Solves o + t d = a + s e by Cramer's rule; a ray collinear with a segment hits the
-    nearer end (or 0 when the origin lies on it).
-    """
-    a = segments[None, :, 0:2] - origins[:, None, :]  # (R, S, 2) segment start from origin
-    e = segments[:, 2:4] - segments[:, 0:2]  # (S, 2)
-    dx, dy = directions[..., 0:1], directions[..., 1:2]  # (R, B, 1)
-    ax, ay = a[:, None, :, 0], a[:, None, :, 1]  # (R, 1, S)
-    ex, ey = e[None, None, :, 0], e[None, None, :, 1]  # (1, 1, S)
-    denom = dx * ey - dy * ex  # cross(d, e), (R, B, S)
-    num_t = ax * ey - ay * ex  # cross(a, e)
-    num_s = ax * dy - ay * dx  # cross(a, d)
-    elen = np.hypot(ex, ey)
-    parallel = np.abs(denom) <= _PARALLEL_EPS * elen
-    safe = np.where(parallel, 1.0, denom)
-    t = num_t / safe
-    s = num_s / safe
-    crossing = ~parallel & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
-    t_cross = np.where(crossing, t, np.inf)
-    # collinear: origin on the segment's line; distances to both ends along the ray
-    collinear = parallel & (np.abs(num_s) <= 1e-9 * np.maximum(elen, 1.0))
-    t1 = dx * ax + dy * ay
-    t2 = t1 + dx * ex + dy * ey
-    t_col = np.where(
-        t1 * t2 <= 0.0, 0.0, np.where((t1 > 0.0) & (t2 > 0.0), np.minimum(t1, t2), np.inf)
-    )
-    t_all = np.where(collinear, t_col, t_cross)
-    t_all = np.where(candidate[:, None, :], t_all, np.inf)
-    return t_all.min(axis=-1)
-
+from sim_world.lidar.cast import cast_scans, cast_scans_dense
+from sim_world.lidar.spec import LidarSpec, ScanGeometry
 
 
 def _beam_along(spec: LidarSpec, direction: float, k: int) -> float:
@@ -156,11 +77,14 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 
 @settings(max_examples=300, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
-def test_pruned_equals_brute_force_bit_for_bit(seed: int):
+def test_pruned_equals_brute_force(seed: int):
     poses, spec, discs, self_index, smap = _world(np.random.default_rng(seed))
-    old = _old_cast(poses, spec, discs, self_index, smap, None)
-    assert _same(cast_scans(poses, spec, discs, self_index, smap, None), old)
-    assert _same(cast_scans_dense(poses, spec, discs, self_index, smap, None), old)
+    dense = cast_scans_dense(poses, spec, discs, self_index, smap, None)
+    assert _same(cast_scans(poses, spec, discs, self_index, smap, None), dense)
+    # and one robot at a time (a world scanning robots as they come due)
+    for r in range(poses.shape[0]):
+        one = cast_scans(poses[r:r + 1], spec, discs, self_index[r:r + 1], smap, None)
+        assert _same(one, dense[r:r + 1])
 
 
 @settings(max_examples=60, deadline=None)
@@ -168,9 +92,9 @@ def test_pruned_equals_brute_force_bit_for_bit(seed: int):
 def test_noise_and_dropout_draw_the_same_numbers(seed: int):
     poses, spec, discs, self_index, smap = _world(np.random.default_rng(seed))
     noisy = LidarSpec(spec.beams, 0.05, spec.range_max, spec.fov, noise_std=0.01, dropout=0.1)
-    old = _old_cast(poses, noisy, discs, self_index, smap, np.random.default_rng(seed))
-    new = cast_scans(poses, noisy, discs, self_index, smap, np.random.default_rng(seed))
-    assert _same(new, old)
+    dense = cast_scans_dense(poses, noisy, discs, self_index, smap, np.random.default_rng(seed))
+    pruned = cast_scans(poses, noisy, discs, self_index, smap, np.random.default_rng(seed))
+    assert _same(pruned, dense)
 
 
 def _crowd(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, StaticMap]:
@@ -192,4 +116,17 @@ def test_a_dense_crowd_with_short_range_equals_brute_force():
     for range_max in (0.5, 2.0, 8.0):  # short ranges exercise the distance pruning
         spec = LidarSpec(beams=360, range_min=0.16, range_max=range_max)
         got = cast_scans(poses, spec, discs, np.arange(64), smap, None)
-        assert _same(got, _old_cast(poses, spec, discs, np.arange(64), smap, None))
+        assert _same(got, cast_scans_dense(poses, spec, discs, np.arange(64), smap, None))
+
+
+def test_a_kept_geometry_is_rebuilt_for_another_map():
+    """A ScanGeometry built for one map is not used for another (cast_scans rebuilds it)."""
+    spec = LidarSpec(beams=8, range_min=0.0, range_max=5.0)
+    open_map = make_static_map((-2, -2, 2, 2), False, [], [])
+    walled = make_static_map((-2, -2, 2, 2), True, [], [])
+    pose, disc = np.zeros((1, 3)), np.array([[0.0, 0.0, 0.1]])
+    stale = ScanGeometry.build(spec, open_map)
+    assert not stale.fits(spec, walled)
+    got = cast_scans(pose, spec, disc, np.array([0]), walled, None, stale)
+    assert np.all(np.isfinite(got))  # the walls are seen
+    assert np.all(np.isinf(cast_scans(pose, spec, disc, np.array([0]), open_map, None, stale)))

@@ -1,38 +1,38 @@
-"""The cheaper physics step against what it replaced, bit for bit.
+"""The in-place physics step against exact arc integration, and the metrics' skipped
+clearances against computing every clearance at every update.
 
-* ``_old_unicycle`` is the previous ``unicycle_step`` body verbatim; the in-place kernel must
-  give the same bits (same operations, reordered only where IEEE operations commute).
+* ``unicycle_step`` moves along the chord of the arc; the reference integrates constant
+  (v, omega) in closed form (``x + v/omega (sin(th + omega dt) - sin th)``, a straight line
+  for omega = 0), and the yaw is :func:`schemas.angles.wrap_angle` of ``yaw + omega dt``,
+  bit for bit.
 * The metrics skip clearances that provably cannot lower a running minimum or be negative;
   the reference here computes ``pairwise_clearance`` and ``disc_clearance_to_map`` for every
-  body at every update, as the accumulator did before, on walks that approach, touch and
-  separate (including from far apart, where the skipping happens).
+  body at every update, on walks that approach, touch and separate (including from far
+  apart, where the skipping happens).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from schemas.angles import wrap_angle
 from sim_world.geometry import disc_clearance_to_map, make_static_map, pairwise_clearance
 from sim_world.monitor.metrics import MetricsAccumulator
-from sim_world.physics import unicycle_kernel, unicycle_step, wrap_angle
-
-_EPS = float(np.finfo(np.float64).eps)
+from sim_world.physics import unicycle_step
 
 
-def _old_unicycle(state: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
-    s, u = state, command
-    v, w = u[:, 0], u[:, 1]
-    half = 0.5 * w * dt
-    y = np.where(half == 0.0, _EPS, half)
-    chord = v * dt * (np.sin(y) / y)
-    heading = s[:, 2] + half
-    out = np.empty_like(s)
-    out[:, 0] = s[:, 0] + chord * np.cos(heading)
-    out[:, 1] = s[:, 1] + chord * np.sin(heading)
-    out[:, 2] = wrap_angle(s[:, 2] + w * dt)
-    return out
+def _arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float]:
+    """Position after dt of constant (v, w) from (x, y, th), integrated in closed form."""
+    a = w * dt
+    if abs(a) < 1e-4:  # v dt (1 - a^2 / 24) along th + a / 2: the series, error ~ a^4
+        chord = v * dt * (1.0 - a * a / 24.0)
+        return x + chord * math.cos(th + 0.5 * a), y + chord * math.sin(th + 0.5 * a)
+    return x + v / w * (math.sin(th + a) - math.sin(th)), y - v / w * (math.cos(th + a)
+                                                                       - math.cos(th))
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
@@ -41,16 +41,18 @@ def _bits(a: np.ndarray) -> np.ndarray:
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 70), st.sampled_from([0.0, 0.001, 0.01, 0.1]))
-def test_unicycle_kernel_is_the_old_step_bit_for_bit(seed: int, k: int, dt: float) -> None:
+def test_unicycle_step_is_the_exact_arc(seed: int, k: int, dt: float) -> None:
     rng = np.random.default_rng(seed)
     state = np.column_stack([rng.normal(0, 10, (k, 2)), rng.uniform(-4, 4, k)])
     cmd = np.column_stack([rng.normal(0, 1, k), rng.choice([0.0, -0.0, 1e-300, 3.0], k)
                            * rng.normal(0, 1, k)])
     cmd[rng.random(k) < 0.2, 1] = 0.0
-    old = _old_unicycle(state, cmd, dt)
-    assert np.array_equal(_bits(unicycle_step(state, cmd, dt)), _bits(old))
-    assert np.array_equal(_bits(unicycle_kernel(state, cmd[:, 0].copy(), cmd[:, 1].copy(), dt)),
-                          _bits(old))
+    got = unicycle_step(state, cmd, dt)
+    assert np.array_equal(_bits(got[:, 2]), _bits(wrap_angle(state[:, 2] + cmd[:, 1] * dt)))
+    want = np.array([_arc(*s[:3], *u, dt) for s, u in zip(state.tolist(), cmd.tolist(),
+                                                          strict=True)])
+    np.testing.assert_allclose(got[:, :2], want, rtol=0.0, atol=1e-12)
+    assert np.all(got[:, 2] > -math.pi) and np.all(got[:, 2] <= math.pi)
 
 
 @settings(max_examples=60, deadline=None)
