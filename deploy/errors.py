@@ -1,6 +1,6 @@
-"""Errors of the deploy tools (lab configuration, ROS 2 bridge)."""
+"""Errors of the deploy tools (lab configuration, ROS 2 bridge, reports)."""
 
-__all__ = ["DeployError", "LabConfigError", "Ros2BridgeError", "Ros2DecodeError"]
+__all__ = ["DeployError", "LabConfigError", "ReportError", "Ros2BridgeError", "Ros2DecodeError"]
 
 
 class DeployError(Exception):
@@ -9,6 +9,10 @@ class DeployError(Exception):
 
 class LabConfigError(DeployError):
     """Bad ``insetnav lab-config`` input (robot ids, hosts, output folder)."""
+
+
+class ReportError(DeployError):
+    """A run that cannot be reported: no recording, an unreadable file, no ground truth."""
 
 
 class Ros2BridgeError(DeployError):

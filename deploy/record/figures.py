@@ -25,7 +25,7 @@ from sim_world.geometry import StaticMap, disc_clearance_to_map
 from sim_world.monitor.metrics import pairwise_clearance
 
 if TYPE_CHECKING:
-    from deploy.record.report import Recording
+    from deploy.record.recording import Recording
 
 __all__ = ["FIGURES", "Track", "clearance_series", "draw_all", "draw_clearance",
            "draw_planner", "draw_trajectories", "draw_xyt", "plan_at", "snapshot_times",

@@ -179,10 +179,8 @@ def _start_recorder(group: ProcessGroup, bus: Bus, out_dir: Path, scenario_file:
 
 def _report(out_dir: Path) -> None:
     """Figures of the run (trajectories, x-y-t, clearance, planner) from its recording."""
-    from deploy.record.report import (  # matplotlib only when there is a report
-        ReportError,
-        report_run,
-    )
+    from deploy.errors import ReportError
+    from deploy.record.report import report_run  # matplotlib only when there is a report
 
     try:
         written = report_run(out_dir)

@@ -11,9 +11,10 @@ import foxglove
 import numpy as np
 import pytest
 
+from deploy.errors import ReportError
 from deploy.record.figures import FIGURES, snapshot_times
 from deploy.record.recorder import SCENARIO_ATTACHMENT, SceneLogger
-from deploy.record.report import ReportError, report_run
+from deploy.record.report import report_run
 from schemas.keys import KeySpace
 from schemas.messages import AgentStatus, BodyState, PlanInfo, WorldState
 
