@@ -48,37 +48,17 @@ def _iepf_leaves(q: np.ndarray, runs: Runs, candidate: np.ndarray, tol: float, n
             continue
         px, py = float(xs[a]), float(ys[a])
         ux, uy = float(xs[b]) - px, float(ys[b]) - py
-        if b - a < _SCALAR_PIECE:
-            m, peak_m = _peak_scalar(xs[a:b + 1].tolist(), ys[a:b + 1].tolist(), px, py, ux, uy)
-        else:
-            # |(x - px) uy - (y - py) ux|, operation for operation, in two buffers
-            c = xs[a:b + 1] - px
-            c *= uy
-            t = ys[a:b + 1] - py
-            t *= ux
-            c -= t
-            np.abs(c, out=c)
-            m = int(c.argmax())
-            peak_m = float(c[m])
+        # |(x - px) uy - (y - py) ux|, operation for operation, in two buffers
+        c = xs[a:b + 1] - px
+        c *= uy
+        t = ys[a:b + 1] - py
+        t *= ux
+        c -= t
+        np.abs(c, out=c)
+        m = int(c.argmax())
+        peak_m = float(c[m])
         _iepf_decide(a, b, ux, uy, peak_m, m, tol, l_min2, stack, leaves)
     return leaves
-
-
-#: pieces shorter than this many points are split on Python floats: fewer numpy calls
-_SCALAR_PIECE = 24
-
-
-def _peak_scalar(xs: list[float], ys: list[float], px: float, py: float, ux: float,
-                 uy: float) -> tuple[int, float]:
-    """(first index, value) of the largest ``|(x - px) uy - (y - py) ux|``: the same IEEE
-    operations as the array form, so the same bits (for finite points, as wall candidates
-    are: they come from good beams)."""
-    best_m, best = 0, -1.0
-    for m, (x, y) in enumerate(zip(xs, ys, strict=True)):
-        c = abs((x - px) * uy - (y - py) * ux)
-        if c > best:
-            best_m, best = m, c
-    return best_m, best
 
 
 def _iepf_decide(a: int, b: int, dx: float, dy: float, peak: float, m: int, tol: float,
