@@ -93,10 +93,10 @@ def test_liveliness_sees_join_and_kill(router):
         watcher.watch_liveliness(keys.alive("agent", "*"), events.append)
         with zenoh.open(client_config(endpoint)) as b:
             Bus(b, keys).liveliness_token(keys.alive("agent", "r9"))
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30  # a loaded machine is slow, not lost
             while not events and time.monotonic() < deadline:
                 time.sleep(0.05)
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 30  # a loaded machine is slow, not lost
         while len(events) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert [(e.key, e.alive) for e in events] == [

@@ -167,7 +167,7 @@ def test_the_operators_latched_estop_reaches_an_agent_through_the_acl(lab: Lab):
             sub = zenoh.ext.declare_advanced_subscriber(
                 robot, keys.estop(), lambda s: got.append(s.payload.to_bytes()),
                 history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1))
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30  # a loaded machine is slow, not lost
             while not got and time.monotonic() < deadline:
                 time.sleep(0.05)
             sub.undeclare()

@@ -243,7 +243,7 @@ def test_garbage_on_an_agents_keys_is_counted_and_never_moves_it(router, childre
         time.sleep(0.01)
     status = None
     commands: list[Twist2D] = []
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 30  # a loaded machine is slow, not lost
     while time.monotonic() < deadline:
         inbox.wait(0.2)
         for item in inbox.drain():

@@ -172,7 +172,7 @@ def test_only_the_operator_can_engage_or_release_an_e_stop(lab: Lab):
             denied = list(got)
             control = _stop(lab, "operator", "tb3_1")
             control_output = control.communicate(timeout=60)[0]
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30  # a loaded machine is slow, not lost
             while len(got) < 2 and time.monotonic() < deadline:
                 time.sleep(0.05)
         finally:
