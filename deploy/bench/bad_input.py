@@ -27,11 +27,10 @@ from pathlib import Path
 
 import msgpack
 import numpy as np
-import tomli_w
 import zenoh
 
 from deploy.bench.common import wait_port
-from deploy.run.launcher import scenario_path
+from deploy.run.launcher import scenario_path, write_scenario
 from deploy.run.processes import insetnav_argv
 from schemas.bus import Bus, Inbox
 from schemas.codec import MAX_PAYLOAD, encode
@@ -49,7 +48,7 @@ from schemas.messages import (
     ProcessStatus,
     Twist2D,
 )
-from schemas.scenario import load_scenario
+from schemas.scenario import load_scenario, scenario_from_mapping
 
 __all__ = ["KINDS", "bad_payloads", "run_bad_input"]
 
@@ -155,13 +154,13 @@ def run_bad_input(scenario: str, repeats: int, seed: int = 0) -> dict:
     port = free_port()
     out = Path(tempfile.mkdtemp(prefix="insetnav-badinput-"))
     base = load_scenario(scenario_path(scenario))
-    live = base.model_copy(update={
-        "duration_s": max(base.duration_s, _SESSION_S),
-        "sim": base.sim.model_copy(update={"patrol": True})})
-    data = live.model_dump(mode="json", exclude_none=True)
+    data = base.model_dump(mode="json", exclude_none=True)
     data.pop("generate", None)  # robots are already expanded
-    scenario_file = out / "scenario.toml"
-    scenario_file.write_text(tomli_w.dumps(data))
+    data.update(duration_s=max(base.duration_s, _SESSION_S))
+    data["sim"] = {**data.get("sim", {}), "patrol": True}
+    # validated again: a patrol needs every start and goal apart
+    live = scenario_from_mapping(data, source=f"bad-input session of {base.name}")
+    scenario_file = write_scenario(live, out / "scenario.toml")
     launcher = subprocess.Popen(
         insetnav_argv("up", str(scenario_file), "--headless", "--no-record", "--port", str(port),
                       "--namespace", _NS, "--out", str(out / "run")),

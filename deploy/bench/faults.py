@@ -51,7 +51,7 @@ import tomli_w
 from deploy.bench.bad_input import render_bad_input, run_bad_input
 from deploy.bench.common import machine_info, positive_float, positive_int
 from deploy.bench.suite import CONTRACT_COLUMNS, Case, execute, metrics_columns, seed_variant
-from deploy.run.launcher import scenario_path
+from deploy.run.launcher import scenario_path, write_scenario
 from deploy.run.processes import insetnav_argv
 from schemas.connect import free_port
 from schemas.errors import UsageError
@@ -146,11 +146,8 @@ def realtime_argv(case: RealtimeCase, case_dir: Path, port: int) -> list[str]:
     """Write the case's scenario (and fault table) into ``case_dir``; the ``insetnav up``
     command line that runs it headless on loopback ``port``, its run folder ``case_dir/run``."""
     case_dir.mkdir(parents=True, exist_ok=True)
-    data = case.scenario.model_dump(mode="json", exclude_none=True)
-    data.pop("generate", None)  # robots are already expanded (as the launcher writes it)
-    data.pop("faults", None)  # they come with --faults, as a user would give them
-    scenario_file = case_dir / "scenario.toml"
-    scenario_file.write_text(tomli_w.dumps(data))
+    # the faults come with --faults, as a user would give them
+    scenario_file = write_scenario(case.scenario, case_dir / "scenario.toml", drop=("faults",))
     argv = insetnav_argv("up", str(scenario_file), "--headless", "--no-record",
                          "--port", str(port), "--namespace", _NS, "--out", str(case_dir / "run"))
     if case.table:

@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 import zenoh
 
 from deploy.bench.common import (
@@ -47,7 +46,7 @@ from deploy.bench.common import (
     role_of,
     wait_port,
 )
-from deploy.run.launcher import scenario_path
+from deploy.run.launcher import scenario_path, write_scenario
 from deploy.run.processes import insetnav_argv
 from schemas.codec import decode
 from schemas.connect import ConnectOptions, free_port, zenoh_config
@@ -324,10 +323,7 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out) if args.out else Path(tmp)
         root.mkdir(parents=True, exist_ok=True)
-        scenario_file = root / "soak_scenario.toml"
-        data = scenario.model_dump(mode="json", exclude_none=True)
-        data.pop("generate", None)
-        scenario_file.write_text(tomli_w.dumps(data))
+        scenario_file = write_scenario(scenario, root / "soak_scenario.toml")
         expected = (["launcher", "sim_world", "mocap_bridge"]
                     + [f"agent_{r.id}" for r in scenario.robots])
         soak, t0, t_end, code = _run_soak(scenario_file, root / "run", args)

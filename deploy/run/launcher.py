@@ -46,7 +46,7 @@ from schemas.scenario import (
 )
 
 __all__ = ["Patrol", "RunPlan", "agent_params", "prepare_run", "register", "run",
-           "run_session"]
+           "run_session", "write_scenario"]
 
 DEFAULT_SCENARIO = "reshuffle5"
 
@@ -83,13 +83,20 @@ class RunPlan:
     record: bool = True
 
 
+def write_scenario(scenario: Scenario, path: Path, drop: tuple[str, ...] = ()) -> Path:
+    """``scenario`` as the TOML file that runs it again (its robots already expanded, so no
+    ``generate`` table), without the top-level tables named in ``drop``; returns ``path``."""
+    data = scenario.model_dump(mode="json", exclude_none=True)
+    for key in ("generate", *drop):
+        data.pop(key, None)
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
 def prepare_run(scenario: Scenario, out_dir: Path) -> Path:
     """Write the resolved scenario and each robot's parameter file into the run folder."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    data = scenario.model_dump(mode="json", exclude_none=True)
-    data.pop("generate", None)  # robots are already expanded
-    scenario_file = out_dir / "scenario.toml"
-    scenario_file.write_text(tomli_w.dumps(data))
+    scenario_file = write_scenario(scenario, out_dir / "scenario.toml")
     params_dir = out_dir / "params"
     params_dir.mkdir(exist_ok=True)
     for robot in scenario.robots:
