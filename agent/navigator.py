@@ -24,7 +24,7 @@ from agent.errors import InvalidPoseError, InvalidScanError
 from agent.lookahead import movers_in_scan_frame
 from agent.params import NavigatorParams
 from agent.planner import Planner, PlanResult, validate_goal
-from agent.route.known import make_on_map
+from agent.route.known import make_map_points, make_on_map
 from agent.route.plan import make_route
 from agent.scan import ScanInput
 
@@ -59,6 +59,7 @@ class Navigator:
         self._planner = Planner(params)
         self._route = make_route(params.route, params.r_inflated)  # None: no map
         self._on_map = make_on_map(params.route)  # returns on the map's walls: None, no map
+        self._map_points = make_map_points(params.route)  # the map as obstacles: None, none
         self._target: np.ndarray | None = None  # what the planner aimed at last (world)
         k1, k2 = params.gains()
         self._control = make_controller(
@@ -123,7 +124,7 @@ class Navigator:
         pose = validate_pose(pose_at_stamp)
         if self._goal is None:
             return None
-        target, is_goal = self._goal, True
+        target, is_goal, to_go = self._goal, True, None
         if self._route is not None:
             step = self._route.update(pose[:2])
             if step.changed:
@@ -131,6 +132,7 @@ class Navigator:
                 # route point is new progress to make, not a stall
                 self._planner.reset()
             target, is_goal = step.point, step.is_goal
+            to_go = None if is_goal else step.to_go_m
         self._target = target
         c, s = math.cos(pose[2]), math.sin(pose[2])
         dx, dy = target[0] - pose[0], target[1] - pose[1]
@@ -138,7 +140,9 @@ class Navigator:
         scan = self._known_static(scan, pose)
         try:
             movers = movers_in_scan_frame(scan.tracks, pose, self._p.perception.static_speed_mps)
-            result = self._planner.plan(scan, goal_scan, stamp, movers)
+            walls = (None if self._map_points is None
+                     else self._map_points(pose, self._p.range_max))
+            result = self._planner.plan(scan, goal_scan, stamp, movers, to_go, walls)
         except InvalidScanError:
             self._adopt(pose[:2].copy(), 0.0, holding=True)
             raise

@@ -18,7 +18,7 @@ from agent.errors import InvalidGoalError
 from agent.liveness import JamPhase, JamResolver
 from agent.lookahead import Movers, contact_times
 from agent.params import NavigatorParams
-from agent.scan import MeasurementSet, ScanInput, measurement_points
+from agent.scan import MeasurementSet, ScanInput, measurement_points, with_static_points
 from agent.waypoint import closest_on_rays, side_step
 from schemas.angles import wrap_angle
 
@@ -153,21 +153,25 @@ class Planner:
         self._jam.goal_changed()
 
     def plan(self, scan: ScanInput, goal: np.ndarray, stamp: float,
-             movers: Movers | None = None,
-             final_goal: np.ndarray | None = None) -> PlanResult:
+             movers: Movers | None = None, to_go: float | None = None,
+             map_points: np.ndarray | None = None) -> PlanResult:
         """Plan on one scan; goal (2,) m in the scan frame, stamp (s) of the scan; movers:
         the tracked moving bodies in the scan frame, for the look-ahead and the escape
-        (None: neither, the paper's rule alone); final_goal (2,) m in the scan frame: the
-        real goal when ``goal`` is a route's way point, which the jam detector measures
-        progress against (a way point handed over just ahead of the robot as it moves
-        shows none; None: ``goal``).
+        (None: neither, the paper's rule alone); to_go (m): when ``goal`` is a route's way
+        point, the route's length left to the real goal, which the jam detector measures
+        progress by (a way point handed over just ahead of the robot shows none; None:
+        ``goal`` is the real goal); map_points (K, 2) m in the scan frame: the static map's
+        geometry, static obstacles beside the scan's returns (None: none).
 
         Raises InvalidScanError / InvalidGoalError; never returns NaN.
         """
         p = self._p
         g = validate_goal(goal)
-        to_go = None if final_goal is None else float(np.hypot(*validate_goal(final_goal)))
+        if to_go is not None and not (math.isfinite(to_go) and to_go >= 0.0):
+            raise InvalidGoalError(f"to_go must be finite and >= 0, got {to_go!r}")
         ms = measurement_points(scan, p)
+        if map_points is not None:
+            ms = with_static_points(ms, map_points)
         bearing = math.atan2(g[1], g[0])
         directions = np.concatenate((scan.angles(), (bearing,)))
         goal_idx = directions.shape[0] - 1
@@ -231,8 +235,8 @@ class Planner:
             waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
             dist = float(math.hypot(g[0] - waypoint[0], g[1] - waypoint[1]))
 
-        step = self._stall_fallback(ms, directions, basis, D, bearing,
-                                    goal_norm if to_go is None else to_go, dist, stamp)
+        step = self._stall_fallback(ms, directions, basis, D, bearing, goal_norm, to_go,
+                                    dist, stamp)
         if step is not None:
             n, s = step
             waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
@@ -312,21 +316,25 @@ class Planner:
         return PlanResult(directions, d_static, waypoint, float(reach[n]), "escape", reverse)
 
     def _stall_fallback(self, ms: MeasurementSet, directions: np.ndarray, basis: np.ndarray,
-                        D: np.ndarray, bearing: float, to_go: float, dist: float,
+                        D: np.ndarray, bearing: float, goal_norm: float,
+                        to_go: float | None, dist: float,
                         stamp: float) -> tuple[int, float] | None:
         """Ray and distance (m) of the stall fallback's waypoint, or None (the greedy W);
-        to_go (m): the distance progress is measured by.
+        goal_norm (m): to the planner's goal; to_go (m): the route's length left to the real
+        goal when the planner's goal is a way point (None: it is the real goal).
 
         A jam (no progress for two stall_time_s with a tracked body in the way) is the jam
         resolver's: retreat, random wait, resume (agent/liveness.py). Any other stall gets
         the right side step for stall_time_s. Every waypoint is ``s u_n`` with ``s <= D_n``.
         """
-        if dist == 0.0:
-            self._jam.abort(stamp, to_go)  # the goal is in reach: nothing to resolve
+        if dist == 0.0 and to_go is None:
+            self._jam.abort(stamp, goal_norm)  # the goal is in reach: nothing to resolve
             self._stalled(dist, stamp)
             return None
+        # a way point in reach is no goal: robots jam in the door their route points through
         was_jammed = self._jam.phase != "clear"
-        jam = self._jam.update(stamp, ms, basis, D, bearing, to_go)
+        jam = self._jam.update(stamp, ms, basis, D, bearing,
+                               goal_norm if to_go is None else to_go)
         if jam is not None:
             return jam.n, jam.s
         if was_jammed:

@@ -20,7 +20,7 @@ from agent.params import NavigatorParams
 from agent.perception.pipeline import TrackSnapshot
 from schemas.angles import wrap_angle
 
-__all__ = ["MAX_BEAMS", "MeasurementSet", "ScanInput", "measurement_points"]
+__all__ = ["MAX_BEAMS", "MeasurementSet", "ScanInput", "measurement_points", "with_static_points"]
 
 #: refuse absurd scans outright rather than allocate (directions x points) arrays
 MAX_BEAMS = 100_000
@@ -201,3 +201,20 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
         unconfirmed=unconfirmed[valid],
         bodies=bodies[valid],
     )
+
+
+def with_static_points(ms: MeasurementSet, points: np.ndarray) -> MeasurementSet:
+    """``ms`` and ``points`` (K, 2) m in the scan frame, the latter static (zero velocity,
+    not moving, not unconfirmed, not a body): what a static map knows beside the scan."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return ms
+    if not np.isfinite(pts).all():
+        raise InvalidScanError("static points must be finite")
+    k = pts.shape[0]
+    no = np.zeros(k, dtype=bool)
+    bodies = None if ms.bodies is None else np.concatenate([ms.bodies, no])
+    return MeasurementSet(points=np.concatenate([ms.points, pts]),
+                          velocities=np.concatenate([ms.velocities, np.zeros((k, 2))]),
+                          moving=np.concatenate([ms.moving, no]),
+                          unconfirmed=np.concatenate([ms.unconfirmed, no]), bodies=bodies)

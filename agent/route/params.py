@@ -49,6 +49,9 @@ class RouteParams(BaseModel):
     that much shorter to go becomes visible (a goal that moves every scan would keep
     resetting the planner's stall detector). ``allow_unknown``: unknown map-file cells
     are free (Nav2's ``allow_unknown``); by default they are obstacles.
+    ``map_obstacles``: the map's segments and circles join every scan as static obstacles
+    of the planner (agent/route/known.py), so that a wall the LiDAR misses (seen edge-on)
+    still bounds the waypoint; turn it off for a map known to be wrong.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -62,6 +65,7 @@ class RouteParams(BaseModel):
     margin_m: float = Field(1.0, ge=0.0, allow_inf_nan=False)
     advance_m: float = Field(0.5, gt=0.0, allow_inf_nan=False)
     allow_unknown: bool = False
+    map_obstacles: bool = True
 
     @field_validator("segments")
     @classmethod

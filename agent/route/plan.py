@@ -137,11 +137,15 @@ def nearest_cell(mask: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | N
 @dataclass(frozen=True)
 class RouteTarget:
     """What the planner aims at: ``point`` (2,) m world frame (the real goal array itself
-    when ``is_goal``); ``changed``: it differs from the previous target of this goal."""
+    when ``is_goal``); ``changed``: it is another point than the previous target of this
+    goal; ``to_go_m``: the route's length (m) left to the goal, the straight line to
+    ``point`` and the route on from there (the measure of progress: it does not jump when
+    the point is handed over)."""
 
     point: np.ndarray
     is_goal: bool
     changed: bool
+    to_go_m: float
 
 
 @dataclass(frozen=True)
@@ -194,10 +198,15 @@ class Route:
             raise InvalidGoalError("the route has no goal: call set_goal first")
         if self._dist is None:
             self._field(goal)
-        chosen = self._choose(goal, np.asarray(position, dtype=np.float64))
-        changed = self._held is not None and chosen is not self._held
+        position = np.asarray(position, dtype=np.float64)
+        chosen = self._choose(goal, position)
+        held = self._held
+        # the same point chosen anew (near it, with nothing farther in sight) is no change
+        changed = held is not None and (chosen.is_goal != held.is_goal
+                                        or not np.array_equal(chosen.point, held.point))
         self._held = chosen
-        return RouteTarget(chosen.point, chosen.is_goal, changed)
+        to_go = math.dist(position, chosen.point) + chosen.cost
+        return RouteTarget(chosen.point, chosen.is_goal, changed, to_go)
 
     def _choose(self, goal: np.ndarray, position: np.ndarray) -> _Held:
         held = self._held

@@ -273,6 +273,25 @@ def test_a_route_point_handed_over_again_is_no_progress() -> None:
     assert fresh.update(0.2, NEAR, BASIS, OPEN_D, 0.0, 2.0) is None
 
 
+def test_a_way_point_in_reach_is_no_goal_in_reach() -> None:
+    """A route's way point just ahead (latched, |W - T| = 0) with the real goal 3 m on along
+    the route: a head-on jam there is still resolved (retreat); only the real goal in reach
+    ends a jam. Without to_go the same way point is taken for the goal: no retreat."""
+    p = NavigatorParams(stall_time_s=1.0)
+    scan = _head_on_scan()
+    way_point = np.array([0.05, 0.0])
+    phases = {}
+    for name, to_go in (("route", 3.0), ("goal", None)):
+        planner = Planner(p, rng=np.random.default_rng(3))
+        seen = []
+        for k in range(round(12.0 / 0.2) + 1):
+            planner.plan(scan, way_point, 0.2 * k, to_go=to_go)
+            seen.append(planner.jam_phase)
+        phases[name] = seen
+    assert "retreat" in phases["route"]
+    assert set(phases["goal"]) == {"clear"}
+
+
 # -- (b) every waypoint of the jam logic lies within D on its ray --------------------------
 
 

@@ -285,6 +285,52 @@ def test_u_trap_route_is_held_until_close_or_much_better() -> None:
     assert close.changed  # within advance_m of the held point: the next one
 
 
+def test_a_robot_that_stays_put_sees_no_new_route_point() -> None:
+    """Asked twice from the same place the route names the same point: near a way point,
+    with no farther one in sight, it is chosen anew, not handed over (a "change" every scan
+    would keep resetting the stall detector where robots jam: at the way point). Every
+    place of the room 0.1 m apart; the near-a-way-point case must be among them."""
+    route = _u_route()
+    advance = RouteParams().advance_m
+    near_way_point = 0
+    for x in np.arange(-2.8, 2.81, 0.1):
+        for y in np.arange(-2.3, 2.31, 0.1):
+            route.set_goal(np.array(U_GOAL))
+            position = np.array([x, y])
+            first = route.update(position)
+            again = route.update(position)
+            assert not again.changed and np.array_equal(again.point, first.point), position
+            near_way_point += (not first.is_goal
+                               and math.dist(position, first.point) <= advance)
+    assert near_way_point > 0
+
+
+def test_route_length_to_go_is_the_route_and_shrinks_as_the_robot_follows_it() -> None:
+    """to_go_m is the straight line to the route point plus the field's length from there:
+    at least the straight distance to the goal, the straight distance once the goal is in
+    sight, and it falls (by about each step) along the way, across hand-overs too."""
+    route = _u_route()
+    goal = np.array(U_GOAL)
+    route.set_goal(goal)
+    position = np.array(U_START[:2])
+    last, handed_over = None, 0
+    for _ in range(400):
+        target = route.update(position)
+        straight = math.dist(position, goal)
+        assert target.to_go_m >= straight - 1e-9
+        if target.is_goal:
+            assert target.to_go_m == pytest.approx(straight)
+            break
+        if last is not None:
+            handed_over += target.changed
+            # a 2 cm step shortens the route by about 2 cm: never a jump (grid: 2 cells)
+            assert target.to_go_m <= last + 2 * 0.05 + 1e-9
+        last = target.to_go_m
+        heading = target.point - position
+        position = position + 0.02 * heading / np.linalg.norm(heading)
+    assert target.is_goal and handed_over >= 1
+
+
 def _drive(nav: Navigator, pose: np.ndarray, segments: list, circles: list, steps: int,
            beams: int = 180) -> tuple[np.ndarray, float, list]:
     """Closed loop at 100 Hz poses and 5 Hz scans (exact unicycle); returns the final pose,
@@ -327,7 +373,9 @@ OBSTACLES = [(0.0, 0.1, 0.3), (1.2, -0.6, 0.25)]
 @pytest.mark.parametrize("route", [
     RouteParams(),  # no map
     RouteParams(enabled=False, segments=ROOM + U_TRAP),  # switched off
-    RouteParams(segments=ROOM),  # a convex room: the goal is always in sight on the map
+    # a convex room: the goal is always in sight on the map (its walls as obstacles off:
+    # they would only add to what the scan shows)
+    RouteParams(segments=ROOM, map_obstacles=False),
 ])
 def test_without_a_useful_map_the_navigator_is_unchanged(route: RouteParams) -> None:
     reference = Navigator(NavigatorParams(route=RouteParams(enabled=False)))
