@@ -249,14 +249,17 @@ class Planner:
     def _clear_ahead(self, D: np.ndarray, aim: np.ndarray, basis: np.ndarray,
                      movers: Movers | None) -> np.ndarray | None:
         """Rays whose greedy waypoint is a move that stays clear of the fast movers over the
-        look-ahead.
+        look-ahead, or None (every ray: the paper's rule).
 
         Fast: more than 1.5 v_max, movers the robot cannot get away from within its own
         certificate (people walking); the fleet's robots (at most v_max) are left to the
         certificate and the right-of-way rule, so that robots never wait for each other to
-        pass. None (every ray) when no waypoint meets a fast mover; when every move does,
-        the moves that meet them latest. Only a choice among certified waypoints (each
-        within its D), so the one-period certificate is untouched."""
+        pass. None when no waypoint meets a fast mover, and when every move does: then the
+        certified rule alone, and the escape once no disc is left. (Taking the move that
+        meets them latest instead sent robots sideways into other walkers' lines:
+        hall_straight seed 0, 54 contacts with it, 23 without; deploy/docs/navigator.md.)
+        Only a choice among certified waypoints (each within its D), so the one-period
+        certificate is untouched."""
         p = self._p
         if movers is None or p.lookahead_s <= 0.0:
             return None
@@ -268,14 +271,8 @@ class Planner:
         if np.isinf(ttc).all():
             return None
         # a move, not a wait: standing still is what gets the robot walked into
-        moves = reach > 0.0
-        clear = np.isinf(ttc) & moves
-        if clear.any():
-            return clear
-        if not moves.any():
-            return None
-        latest = float(ttc[moves].max())
-        return moves & (ttc >= latest)
+        clear = np.isinf(ttc) & (reach > 0.0)
+        return clear if clear.any() else None
 
     def _escape(self, ms: MeasurementSet, directions: np.ndarray, basis: np.ndarray,
                 bearing: float, movers: Movers | None) -> PlanResult | None:

@@ -88,6 +88,26 @@ def test_a_person_walking_straight_at_the_robot_is_avoided_seconds_ahead():
     assert ahead.radius <= float(ahead.D.max()) + 1e-12
 
 
+def test_when_every_move_meets_a_walker_the_paper_rule_decides():
+    """Walkers everywhere ahead (a slow one straight ahead whose position is very uncertain:
+    2 sigma of 0.8 m/s grows its disc 4.8 m over the look-ahead): every move meets one
+    within the look-ahead (brute force, ray by ray), so the look-ahead has no choice to make
+    and the waypoint is the paper's, not a ray forced sideways towards the latest contact."""
+    p = NavigatorParams()
+    scan = _open_scan()
+    goal = np.array([4.0, 1.0])
+    tracks = TrackSnapshot(np.array([1]), np.array([[1.5, 0.0]]), np.array([[-0.5, 0.0]]),
+                           np.array([0.25]), np.array([True]), np.array([10]), np.array([0.8]))
+    movers = movers_in_scan_frame(tracks, np.zeros(3), 0.1)
+    paper = Planner(p).plan(scan, goal, 0.0)
+    ahead = Planner(p).plan(scan, goal, 0.0, movers)
+    reach = np.minimum(np.maximum(scan.basis()[:, :2] @ goal, 0.0), paper.D[:-1])
+    for u, r in zip(scan.basis()[:, :2], reach, strict=True):
+        if r > 0.0:
+            assert _brute_first_contact(u, float(r), movers, p.v_max, p.lookahead_s) < 3.0
+    assert np.array_equal(ahead.waypoint, paper.waypoint) and ahead.status == paper.status
+
+
 def test_escape_moves_out_of_the_way_and_never_towards_a_wall():
     """A wall 0.3 m to the robot's left, a person 0.5 m ahead closing at 1.2 m/s (no disc is
     free of their sweep): the robot escapes to the right, never left into the wall."""
