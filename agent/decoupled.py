@@ -21,11 +21,11 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from agent.errors import InvalidParamsError, InvalidScanError
-from agent.navigator import goal_reached, validate_pose
+from agent.errors import InvalidParamsError
+from agent.navigator import goal_reached, sense, validate_pose
 from agent.params import NavigatorParams
 from agent.planner import PlanResult, validate_goal
-from agent.scan import ScanInput, measurement_points
+from agent.scan import ScanInput
 
 __all__ = [
     "DecoupledController",
@@ -273,14 +273,10 @@ class DecoupledNavigator:
     def on_scan(self, scan: ScanInput, pose_at_stamp: np.ndarray,
                 stamp: float) -> PlanResult | None:
         """Store the scan's nearby points; None without a goal; raises InvalidScanError."""
-        pose = validate_pose(pose_at_stamp)
-        if self._goal is None:
+        sensed = sense(scan, pose_at_stamp, self._goal, self._p, self.hold)
+        if sensed is None:
             return None
-        try:
-            ms = measurement_points(scan, self._p)
-        except InvalidScanError:
-            self.hold()
-            raise
+        pose, ms = sensed
         if self._start is None:
             self._start = pose[:2].copy()
         pts = ms.points[np.hypot(ms.points[:, 0], ms.points[:, 1]) <= self._reach]

@@ -15,6 +15,7 @@ chooses the goal: the invariant set still decides every waypoint.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -26,9 +27,9 @@ from agent.params import NavigatorParams
 from agent.planner import Planner, PlanResult, validate_goal
 from agent.route.known import make_map_points, make_on_map
 from agent.route.plan import make_route
-from agent.scan import ScanInput
+from agent.scan import MeasurementSet, ScanInput, measurement_points
 
-__all__ = ["Navigator", "goal_reached", "validate_pose"]
+__all__ = ["Navigator", "goal_reached", "sense", "validate_pose"]
 
 
 def validate_pose(pose: np.ndarray) -> np.ndarray:
@@ -49,6 +50,22 @@ def goal_reached(goal: np.ndarray | None, pose: np.ndarray, tolerance: float) ->
         return False
     p = validate_pose(pose)
     return math.hypot(p[0] - goal[0], p[1] - goal[1]) <= tolerance
+
+
+def sense(scan: ScanInput, pose_at_stamp: np.ndarray, goal: np.ndarray | None,
+          params: NavigatorParams,
+          hold: Callable[[], None]) -> tuple[np.ndarray, MeasurementSet] | None:
+    """The baselines' first step on a scan: the validated pose (3,) and the scan's
+    measurements, or None without a goal. On an invalid scan ``hold()`` is called (no
+    motion until the next good scan) and the InvalidScanError propagates."""
+    pose = validate_pose(pose_at_stamp)
+    if goal is None:
+        return None
+    try:
+        return pose, measurement_points(scan, params)
+    except InvalidScanError:
+        hold()
+        raise
 
 
 class Navigator:

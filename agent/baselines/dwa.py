@@ -55,11 +55,10 @@ from agent.baselines.dwa_critics import (
     sample_window,
     velocity_samples,
 )
-from agent.errors import InvalidScanError
-from agent.navigator import goal_reached, validate_pose
+from agent.navigator import goal_reached, sense, validate_pose
 from agent.params import NavigatorParams
 from agent.planner import PlanResult, validate_goal
-from agent.scan import ScanInput, measurement_points
+from agent.scan import ScanInput
 
 __all__ = ["DwaChoice", "DwaNavigator", "DwaPlanner", "make_dwa_planner"]
 
@@ -216,14 +215,10 @@ class DwaNavigator:
     def on_scan(self, scan: ScanInput, pose_at_stamp: np.ndarray,
                 stamp: float) -> PlanResult | None:
         """One DWB cycle; None without a goal; raises InvalidScanError (holding first)."""
-        pose = validate_pose(pose_at_stamp)
-        if self._goal is None:
+        sensed = sense(scan, pose_at_stamp, self._goal, self._p, self.hold)
+        if sensed is None:
             return None
-        try:
-            ms = measurement_points(scan, self._p)
-        except InvalidScanError:
-            self.hold()
-            raise
+        pose, ms = sensed
         if self._start is None:
             self._start = pose[:2].copy()
         if self.arrived(pose):

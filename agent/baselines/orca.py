@@ -46,11 +46,11 @@ from collections.abc import Callable
 import numpy as np
 import pyrvo
 
-from agent.errors import InvalidParamsError, InvalidScanError
-from agent.navigator import goal_reached, validate_pose
+from agent.errors import InvalidParamsError
+from agent.navigator import goal_reached, sense, validate_pose
 from agent.params import NavigatorParams
 from agent.planner import PlanResult, validate_goal
-from agent.scan import ScanInput, measurement_points
+from agent.scan import ScanInput
 
 __all__ = [
     "OrcaNavigator",
@@ -357,14 +357,10 @@ class OrcaNavigator:
     def on_scan(self, scan: ScanInput, pose_at_stamp: np.ndarray,
                 stamp: float) -> PlanResult | None:
         """One ORCA step at the scan's pose; None without a goal; raises InvalidScanError."""
-        pose = validate_pose(pose_at_stamp)
-        if self._goal is None:
+        sensed = sense(scan, pose_at_stamp, self._goal, self._p, self.hold)
+        if sensed is None:
             return None
-        try:
-            ms = measurement_points(scan, self._p)
-        except InvalidScanError:
-            self.hold()
-            raise
+        pose, ms = sensed
         p, o = self._p, self._p.orca
         c, s = math.cos(pose[2]), math.sin(pose[2])
         pts = blind_zone_pulled_in(ms.points, p.range_min, self._radius - _BLIND_INSIDE_M)
