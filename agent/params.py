@@ -73,10 +73,11 @@ class NavigatorParams(BaseModel):
     k1: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     k2: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     #: 1/m: the gain inside the speed's tanh, v = K1 tanh(K0 R) (the paper's law is K0 = 1).
-    #: 2 from a sweep (deploy/docs/comparison.md, "Speed"): swap8 and paper4 1.6-1.7x faster
-    #: than at 1 with no contact or violation; 3 was faster still but left a robot pinned in
-    #: both crossing runs (2 in one of two)
-    k0: float = Field(2.0, gt=0.0, allow_inf_nan=False)
+    #: 3 from two sweeps (deploy/docs/comparison.md, "Speed"): against 2, paper4 24.2 s
+    #: against 30.1 s over 10 seeds, reshuffle5 -20%, paper8 -8%, swap8 -16%, crossing
+    #: 8/8 in all three runs, no contact; the first sweep (older code) had 3 pin a robot in
+    #: both crossing runs, which no longer happens
+    k0: float = Field(3.0, gt=0.0, allow_inf_nan=False)
     forward_only: bool = False
     range_min: float = Field(0.16, ge=0.0, allow_inf_nan=False)
     range_max: float = Field(8.0, gt=0.0, allow_inf_nan=False)

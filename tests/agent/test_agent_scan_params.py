@@ -47,7 +47,7 @@ def test_defaults_are_turtlebot3_burger_and_gains_fit_limits() -> None:
         0.105, 0.22, 2.84, 0.16, 8.0)
     k1, k2 = p.gains()
     assert k1 <= p.v_max
-    assert p.k0 == 2.0
+    assert p.k0 == 3.0
     assert k2 * math.sqrt(math.pi / 2) + k1 * p.k0 == pytest.approx(p.w_max)
     f = NavigatorParams(forward_only=True)
     k1f, k2f = f.gains()
