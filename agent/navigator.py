@@ -83,10 +83,11 @@ class Navigator:
             k1, k2, k0=params.k0, forward_only=params.forward_only, v_max=params.v_max,
             w_max=params.w_max
         )
-        # m: a W this close is reached. Within the sensing error (range noise and pose error,
-        # agent/margin.py) positions cannot be told apart: servoing there is creeping back and
-        # forth on noise (seen: 1 cm/s towards a person walking into a robot that overshot
-        # its W while braking)
+        # m: a W this close behind the robot is not reversed to. Within the sensing error
+        # (range noise and pose error, agent/margin.py) positions cannot be told apart, and a
+        # robot that drove past a short W during the plan's latency only creeps back on noise
+        # (seen: 1 cm/s towards a person walking into it from behind). Short of W it drives
+        # on however close: squeezing through a door takes such steps
         self._dead_band = params.margin_budget.sensing
         self._goal: np.ndarray | None = None
         self._w: np.ndarray | None = None  # adopted waypoint, world frame (m)
@@ -217,14 +218,14 @@ class Navigator:
 
     def on_pose(self, pose: np.ndarray) -> tuple[float, float]:
         """(v m/s, omega rad/s) against the adopted W; (0, 0) with no W, holding, arrived,
-        or within the sensing error of W."""
+        or W behind the robot within the sensing error."""
         p = validate_pose(pose)
         if self._w is None or self._holding or self._r0 == 0.0:
             return 0.0, 0.0
         if self._latched_goal and self.arrived(p):
             return 0.0, 0.0
-        if math.hypot(p[0] - self._w[0], p[1] - self._w[1]) <= self._dead_band:
-            return 0.0, 0.0
         if self._reverse is None:
             self._reverse = choose_reverse(p, self._w, self._p.forward_only)
+        if self._reverse and math.hypot(p[0] - self._w[0], p[1] - self._w[1]) <= self._dead_band:
+            return 0.0, 0.0
         return self._control(p, self._w, self._reverse)

@@ -108,21 +108,22 @@ def test_world_frame_waypoint_and_latched_goal() -> None:
     assert nav.radius == pytest.approx(np.hypot(*(goal - pose[:2])))
 
 
-def test_a_waypoint_within_the_sensing_error_is_reached() -> None:
-    """W adopted 1 m ahead (an open room, goal beyond reach): the robot drives towards W
-    from 3 cm, but a pose within the sensing error of W (here just past it, as a robot that
-    overshot while braking) gets no command: no creeping back and forth on noise."""
+def test_a_waypoint_overshot_by_less_than_the_sensing_error_is_not_reversed_to() -> None:
+    """W adopted 1 m ahead (an open room, goal beyond reach). A robot that overshot W (W
+    behind it, as after braking past it) by less than the sensing error gets no command:
+    no creeping back on noise; farther past it reverses to W. Short of W it drives on,
+    however close (squeezing through a door takes such steps)."""
     p = NavigatorParams()
-    nav = Navigator(p)
-    nav.set_goal(np.array([8.0, 0.0]))
-    pose = np.zeros(3)
-    res = nav.on_scan(ScanInput(np.full(72, 5.0), -np.pi, np.pi / 36), pose, 0.0)
-    assert res is not None and res.radius > 0.1
-    w = nav.waypoint_world
     band = p.margin_budget.sensing
     assert 0.01 < band < 0.05
-    outside = np.array([w[0] - 1.5 * band, w[1], 0.0])
-    assert nav.on_pose(pose)[0] > 0.0
-    assert nav.on_pose(outside)[0] > 0.0
-    for offset in (-0.9 * band, 0.0, 0.9 * band):  # short of W, on it, overshot
-        assert nav.on_pose(np.array([w[0] + offset, w[1], 0.0])) == (0.0, 0.0)
+    for offset, moves in ((0.9 * band, False), (1.5 * band, True), (-0.9 * band, True),
+                          (-0.2 * band, True)):
+        nav = Navigator(p)
+        nav.set_goal(np.array([8.0, 0.0]))
+        res = nav.on_scan(ScanInput(np.full(72, 5.0), -np.pi, np.pi / 36), np.zeros(3), 0.0)
+        assert res is not None and res.radius > 0.1
+        w = nav.waypoint_world
+        v, _ = nav.on_pose(np.array([w[0] + offset, w[1], 0.0]))  # facing +x, as W's ray
+        assert (v != 0.0) == moves, (offset, v)
+        if moves:
+            assert (v < 0.0) == (offset > 0.0)  # past W: back to it; short of it: on
