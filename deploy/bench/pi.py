@@ -19,7 +19,9 @@ giving idle instructions per wall second, instructions per pose in and command o
 (transport included) and per scan in, plan and PlanInfo out (perception, planner,
 transport), and the agent at 5 Hz scans and 100 Hz poses, in instructions per second.
 Every command and plan of the recorded part is checked against the run's
-(``answers_as_recorded``): the process did the run's per-scan work. The Pi 4 estimate uses
+(``answers_as_recorded``), every float within a relative 1e-9 (under valgrind numpy takes
+other SIMD kernels, and doubles differ in their last bits): the process did the run's
+per-scan work. The Pi 4 estimate uses
 stated assumptions (Cortex-A72 at 1.5 GHz; AArch64 instructions per x86-64 instruction and
 instructions per cycle as ranges): the instructions are measured, the Pi is not.
 """
@@ -52,7 +54,7 @@ from deploy.bench.scan_sequence import (
     RobotStream,
     ScanSequence,
     build_sequence,
-    same_answer,
+    close_answer,
 )
 from deploy.run.processes import ProcessGroup
 from deploy.run.router import router_config
@@ -201,7 +203,7 @@ def replay_to_agent(feed: Feed, events: Iterable[Recorded],
             time.sleep(max(0.0, start + n_pose / pose_hz - time.monotonic()))
         answer = feed.send(e.msg)
         compared += 1
-        matched += same_answer(e, answer)
+        matched += close_answer(e, answer)
     return matched, compared
 
 

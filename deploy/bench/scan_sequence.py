@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -48,7 +49,7 @@ from schemas.messages import LaserScan, Message, PlanInfo, Pose2D, Twist2D
 from schemas.scenario import load_scenario
 
 __all__ = ["CROWDED", "Answer", "Recorded", "RobotStream", "ScanSequence", "SequenceSpec",
-           "build_sequence", "replay", "same_answer", "time_per_scan"]
+           "build_sequence", "close_answer", "replay", "same_answer", "time_per_scan"]
 
 M = TypeVar("M", bound=Message)
 
@@ -184,6 +185,37 @@ def same_answer(recorded: Recorded, answer: Answer) -> bool:
     cmd, plan = answer
     return (_canonical(recorded.cmd) == _canonical(cmd)
             and _canonical(recorded.plan) == _canonical(plan))
+
+
+#: relative and absolute tolerance of :func:`close_answer` (doubles differ in the last bits)
+_CLOSE_REL, _CLOSE_ABS = 1e-9, 1e-12
+
+
+def _close(a: object, b: object) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=_CLOSE_REL, abs_tol=_CLOSE_ABS)
+    if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
+        return a.shape == b.shape and bool(np.allclose(a, b, rtol=_CLOSE_REL, atol=_CLOSE_ABS))
+    return a == b
+
+
+def close_answer(recorded: Recorded, answer: Answer) -> bool:
+    """True when ``answer`` is the run's answer field by field, every float within a relative
+    1e-9 (compute time aside): the same work done with other rounding. Under valgrind numpy
+    takes other SIMD kernels than natively, and the last bits of a double differ (seen:
+    v = 0.21718891996324421 against 0.2171889199632442); a different decision still shows."""
+    for rec, got in zip((recorded.cmd, recorded.plan), answer, strict=True):
+        if (rec is None) != (got is None):
+            return False
+        if rec is None:
+            continue
+        if type(rec) is not type(got):
+            return False
+        skip = {"compute_ms"} if isinstance(rec, PlanInfo) else set()
+        for name in type(rec).model_fields:
+            if name not in skip and not _close(getattr(rec, name), getattr(got, name)):
+                return False
+    return True
 
 
 def time_per_scan(sequence: ScanSequence, passes: int,

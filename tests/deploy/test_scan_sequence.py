@@ -12,6 +12,7 @@ from deploy.bench.scan_sequence import (
     ScanSequence,
     SequenceSpec,
     build_sequence,
+    close_answer,
     replay,
     same_answer,
     time_per_scan,
@@ -113,3 +114,17 @@ def test_bad_spec_is_refused_before_running() -> None:
         build_sequence(dataclasses.replace(CROWDED, robots=("r1", "r99")))
     with pytest.raises(ValueError, match="window"):
         build_sequence(SequenceSpec("swap16", 1, ("r1",), (5.0, 5.0)))
+
+
+def test_close_answer_forgives_last_bits_and_nothing_more(sequence: ScanSequence) -> None:
+    """The run's own answers are close; the same with v one ulp off too (valgrind's rounding);
+    v off by 1e-6 relative, or a plan where none was, is not."""
+    stream = sequence.streams[0]
+    event = next(e for e in stream.events if e.cmd is not None and e.cmd.v != 0.0)
+    assert close_answer(event, (event.cmd, event.plan))
+    ulp = event.cmd.model_copy(update={"v": float(np.nextafter(event.cmd.v, 1.0))})
+    assert close_answer(event, (ulp, event.plan)) and not same_answer(event, (ulp, event.plan))
+    off = event.cmd.model_copy(update={"v": event.cmd.v * (1.0 + 1e-6)})
+    assert not close_answer(event, (off, event.plan))
+    planned = next(e for e in stream.events if e.plan is not None)
+    assert not close_answer(event, (event.cmd, planned.plan))
