@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
+from agent.baselines.params import DecoupledParams, decoupled_gain_problems
 from agent.errors import InvalidParamsError
 from agent.navigator import goal_reached, sense, validate_pose
 from agent.params import NavigatorParams
@@ -39,49 +40,31 @@ __all__ = [
 ]
 
 _EMPTY = np.zeros(0)
+_DEFAULTS = DecoupledParams()
 _TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
 class DecoupledGains:
-    """Tuning of the baseline (SI units); defaults suit a TurtleBot3 Burger at 5 Hz LiDAR.
+    """Tuning of the baseline (SI units): the fields, meanings and defaults of
+    :class:`agent.baselines.params.DecoupledParams` (the ``[decoupled]`` table, which
+    :class:`DecoupledNavigator` takes its gains from); unchecked until the factory."""
 
-    lookahead_m: pure-pursuit lookahead along the line. stop_m / slow_m: free travel
-    ahead (m, for a disc of radius r_body + corridor_m swept straight) at which the
-    forward speed is 0 / starts to drop linearly; a heading is free when its free travel is
-    at least slow_m. heading_step_rad: spacing of the candidate headings of the avoidance
-    layer, hysteresis_rad its preference for the side it turned to last.
-    turn_in_place_rad: beyond this heading error the robot turns on the spot, at k_heading
-    rad/s per rad. k_goal (1/s): v <= k_goal * distance to the goal.
-    """
-
-    lookahead_m: float = 0.3
-    stop_m: float = 0.1
-    slow_m: float = 0.45
-    corridor_m: float = 0.03
-    heading_step_rad: float = math.radians(5.0)
-    hysteresis_rad: float = math.radians(20.0)
-    turn_in_place_rad: float = math.pi / 3
-    k_heading: float = 2.0
-    k_goal: float = 1.0
+    lookahead_m: float = _DEFAULTS.lookahead_m
+    stop_m: float = _DEFAULTS.stop_m
+    slow_m: float = _DEFAULTS.slow_m
+    corridor_m: float = _DEFAULTS.corridor_m
+    heading_step_rad: float = _DEFAULTS.heading_step_rad
+    hysteresis_rad: float = _DEFAULTS.hysteresis_rad
+    turn_in_place_rad: float = _DEFAULTS.turn_in_place_rad
+    k_heading: float = _DEFAULTS.k_heading
+    k_goal: float = _DEFAULTS.k_goal
 
 
 def _check_gains(g: DecoupledGains) -> None:
-    for f in fields(g):
-        value = getattr(g, f.name)
-        if not (math.isfinite(value) and value >= 0.0):
-            raise InvalidParamsError(f"decoupled gain {f.name} must be finite and >= 0, "
-                                     f"got {value}")
-    for name in ("lookahead_m", "slow_m", "heading_step_rad", "k_heading", "k_goal",
-                 "turn_in_place_rad"):
-        if getattr(g, name) == 0.0:
-            raise InvalidParamsError(f"decoupled gain {name} must be > 0")
-    if g.stop_m >= g.slow_m:
-        raise InvalidParamsError(f"decoupled gains: stop_m ({g.stop_m}) must be below "
-                                 f"slow_m ({g.slow_m})")
-    if g.turn_in_place_rad >= math.pi / 2 or g.heading_step_rad > math.pi / 4:
-        raise InvalidParamsError("decoupled gains: turn_in_place_rad must be below pi/2 "
-                                 "and heading_step_rad at most pi/4")
+    problems = decoupled_gain_problems(g)
+    if problems:
+        raise InvalidParamsError(problems[0])
 
 
 def lookahead_point(position: np.ndarray, start: np.ndarray, goal: np.ndarray,
@@ -228,7 +211,8 @@ class DecoupledNavigator:
 
     def __init__(self, params: NavigatorParams, gains: DecoupledGains | None = None) -> None:
         self._p = params
-        self._gains = DecoupledGains() if gains is None else gains
+        self._gains = (DecoupledGains(**params.decoupled.model_dump()) if gains is None
+                       else gains)
         self._control = make_decoupled_controller(params.r_body, params.v_max, params.w_max,
                                                   self._gains)
         # points beyond this surface distance change neither the speed nor the heading

@@ -15,7 +15,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agent.baselines.params import DwaParams, OrcaParams
+from agent.baselines.params import DecoupledParams, DwaParams, OrcaParams
 from agent.errors import InvalidParamsError
 from agent.margin import MarginBudget, margin_budget
 from agent.perception.params import PerceptionParams
@@ -113,6 +113,7 @@ class NavigatorParams(BaseModel):
     perception: PerceptionParams = PerceptionParams()
     orca: OrcaParams = OrcaParams()
     dwa: DwaParams = DwaParams()
+    decoupled: DecoupledParams = DecoupledParams()
     route: RouteParams = RouteParams()
 
     @model_validator(mode="after")

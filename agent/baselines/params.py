@@ -8,9 +8,67 @@ from __future__ import annotations
 
 import math
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-__all__ = ["DwaParams", "OrcaParams"]
+__all__ = ["DecoupledParams", "DwaParams", "OrcaParams", "decoupled_gain_problems"]
+
+
+def decoupled_gain_problems(gains: object) -> list[str]:
+    """What is wrong with the decoupled tracker's gains (any object with the attributes of
+    :class:`DecoupledParams`), one sentence each; empty when they are fine. The one rule for
+    the ``[decoupled]`` table and for agent/decoupled.py's factory."""
+    problems = []
+    names = list(DecoupledParams.model_fields)
+    for name in names:
+        value = getattr(gains, name)
+        if not (math.isfinite(value) and value >= 0.0):
+            problems.append(f"decoupled gain {name} must be finite and >= 0, got {value}")
+    if problems:
+        return problems
+    for name in ("lookahead_m", "slow_m", "heading_step_rad", "k_heading", "k_goal",
+                 "turn_in_place_rad"):
+        if getattr(gains, name) == 0.0:
+            problems.append(f"decoupled gain {name} must be > 0")
+    if gains.stop_m >= gains.slow_m:  # type: ignore[attr-defined]
+        problems.append(f"decoupled gains: stop_m ({gains.stop_m}) must be below "  # type: ignore[attr-defined]
+                        f"slow_m ({gains.slow_m})")  # type: ignore[attr-defined]
+    if gains.turn_in_place_rad >= math.pi / 2 or gains.heading_step_rad > math.pi / 4:  # type: ignore[attr-defined]
+        problems.append("decoupled gains: turn_in_place_rad must be below pi/2 and "
+                        "heading_step_rad at most pi/4")
+    return problems
+
+
+class DecoupledParams(BaseModel):
+    """The decoupled tracker's gains (``[decoupled]``; agent/decoupled.py, SI units); the
+    defaults suit a TurtleBot3 Burger at 5 Hz LiDAR.
+
+    lookahead_m: pure-pursuit lookahead along the line. stop_m / slow_m: free travel ahead
+    (m, for a disc of radius r_body + corridor_m swept straight) at which the forward speed
+    is 0 / starts to drop linearly; a heading is free when its free travel is at least
+    slow_m. heading_step_rad: spacing of the avoidance layer's candidate headings,
+    hysteresis_rad its preference for the side it turned to last. turn_in_place_rad:
+    beyond this heading error the robot turns on the spot, at k_heading rad/s per rad.
+    k_goal (1/s): v <= k_goal * distance to the goal.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    lookahead_m: float = 0.3
+    stop_m: float = 0.1
+    slow_m: float = 0.45
+    corridor_m: float = 0.03
+    heading_step_rad: float = math.radians(5.0)
+    hysteresis_rad: float = math.radians(20.0)
+    turn_in_place_rad: float = math.pi / 3
+    k_heading: float = 2.0
+    k_goal: float = 1.0
+
+    @model_validator(mode="after")
+    def _gains_fit(self) -> DecoupledParams:
+        problems = decoupled_gain_problems(self)
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
 
 class OrcaParams(BaseModel):

@@ -20,7 +20,7 @@ from agent.decoupled import (
     pure_pursuit,
 )
 from agent.errors import InvalidParamsError, InvalidScanError
-from agent.params import NavigatorParams, params_from_mapping
+from agent.params import NavigatorParams, load_params, params_from_mapping
 from agent.runtime import AgentRuntime
 from agent.scan import ScanInput
 from schemas.messages import EStop, LaserScan, Pose2D
@@ -292,3 +292,23 @@ def test_runtime_with_the_decoupled_policy_keeps_the_safety_rules() -> None:
     rt.on_estop("all", EStop(stamp=1.0, engaged=True))
     cmd, _ = rt.on_pose(Pose2D(stamp=P.certified_horizon + 0.15, x=0.0, y=0.0, yaw=0.0))
     assert (cmd.v, cmd.omega) == (0.0, 0.0)
+
+
+def test_gains_come_from_the_decoupled_table_and_bad_ones_are_named(tmp_path) -> None:
+    """`[decoupled]` in a --params file sets the tracker's gains (a longer lookahead moves
+    the pursuit target); a bad gain fails where the file is read, naming the table."""
+    path = tmp_path / "params.toml"
+    path.write_text('policy = "decoupled"\n[decoupled]\nlookahead_m = 0.8\n')
+    params = load_params(path)
+    assert params.decoupled.lookahead_m == 0.8
+    targets = []
+    for p in (NavigatorParams(policy="decoupled"), params):
+        nav = DecoupledNavigator(p)
+        nav.set_goal(np.array([3.0, 0.0]))
+        nav.on_scan(ScanInput(np.full(BEAMS, np.inf), float(ANGLES[0]), 2 * np.pi / BEAMS),
+                    np.zeros(3), 0.0)
+        targets.append(nav.waypoint_world[0])
+    assert targets[0] == pytest.approx(0.3) and targets[1] == pytest.approx(0.8)
+    path.write_text("[decoupled]\nstop_m = 0.5\n")
+    with pytest.raises(InvalidParamsError, match=r"'decoupled'.*stop_m"):
+        load_params(path)
