@@ -17,22 +17,18 @@ def decoupled_gain_problems(gains: object) -> list[str]:
     """What is wrong with the decoupled tracker's gains (any object with the attributes of
     :class:`DecoupledParams`), one sentence each; empty when they are fine. The one rule for
     the ``[decoupled]`` table and for agent/decoupled.py's factory."""
-    problems = []
-    names = list(DecoupledParams.model_fields)
-    for name in names:
-        value = getattr(gains, name)
-        if not (math.isfinite(value) and value >= 0.0):
-            problems.append(f"decoupled gain {name} must be finite and >= 0, got {value}")
+    g = {name: getattr(gains, name) for name in DecoupledParams.model_fields}
+    problems = [f"decoupled gain {name} must be finite and >= 0, got {value}"
+                for name, value in g.items() if not (math.isfinite(value) and value >= 0.0)]
     if problems:
         return problems
-    for name in ("lookahead_m", "slow_m", "heading_step_rad", "k_heading", "k_goal",
-                 "turn_in_place_rad"):
-        if getattr(gains, name) == 0.0:
-            problems.append(f"decoupled gain {name} must be > 0")
-    if gains.stop_m >= gains.slow_m:  # type: ignore[attr-defined]
-        problems.append(f"decoupled gains: stop_m ({gains.stop_m}) must be below "  # type: ignore[attr-defined]
-                        f"slow_m ({gains.slow_m})")  # type: ignore[attr-defined]
-    if gains.turn_in_place_rad >= math.pi / 2 or gains.heading_step_rad > math.pi / 4:  # type: ignore[attr-defined]
+    problems = [f"decoupled gain {name} must be > 0"
+                for name in ("lookahead_m", "slow_m", "heading_step_rad", "k_heading", "k_goal",
+                             "turn_in_place_rad") if g[name] == 0.0]
+    if g["stop_m"] >= g["slow_m"]:
+        problems.append(f"decoupled gains: stop_m ({g['stop_m']}) must be below "
+                        f"slow_m ({g['slow_m']})")
+    if g["turn_in_place_rad"] >= math.pi / 2 or g["heading_step_rad"] > math.pi / 4:
         problems.append("decoupled gains: turn_in_place_rad must be below pi/2 and "
                         "heading_step_rad at most pi/4")
     return problems

@@ -63,15 +63,21 @@ def test_contact_time_is_never_later_than_brute_force_and_never_misses(theta, re
         assert brute - 1e-3 - 1e-9 <= got <= brute + 1e-9
 
 
+def _one_mover(x: float, vx: float, radius: float, speed_std: float) -> Movers:
+    """One confirmed track at (x, 0) m walking at (vx, 0) m/s, as the planner gets it."""
+    tracks = TrackSnapshot(np.array([1]), np.array([[x, 0.0]]), np.array([[vx, 0.0]]),
+                           np.array([radius]), np.array([True]), np.array([10]),
+                           np.array([speed_std]))
+    return movers_in_scan_frame(tracks, np.zeros(3), 0.1)
+
+
 def test_a_person_walking_straight_at_the_robot_is_avoided_seconds_ahead():
     """Open space, a person 3.5 m ahead walking at the robot at 1 m/s, the goal behind them:
     the paper's rule drives straight at them (nothing in 0.34 s), the look-ahead steps aside."""
     p = NavigatorParams()
     scan = _open_scan()
     goal = np.array([5.0, 0.0])
-    tracks = TrackSnapshot(np.array([1]), np.array([[3.5, 0.0]]), np.array([[-1.0, 0.0]]),
-                           np.array([0.25]), np.array([True]), np.array([10]), np.array([0.02]))
-    movers = movers_in_scan_frame(tracks, np.zeros(3), 0.1)
+    movers = _one_mover(3.5, -1.0, 0.25, 0.02)
     paper = Planner(p).plan(scan, goal, 0.0)
     ahead = Planner(p).plan(scan, goal, 0.0, movers)
     assert abs(math.atan2(paper.waypoint[1], paper.waypoint[0])) < 1e-6
@@ -96,9 +102,7 @@ def test_when_every_move_meets_a_walker_the_paper_rule_decides():
     p = NavigatorParams()
     scan = _open_scan()
     goal = np.array([4.0, 1.0])
-    tracks = TrackSnapshot(np.array([1]), np.array([[1.5, 0.0]]), np.array([[-0.5, 0.0]]),
-                           np.array([0.25]), np.array([True]), np.array([10]), np.array([0.8]))
-    movers = movers_in_scan_frame(tracks, np.zeros(3), 0.1)
+    movers = _one_mover(1.5, -0.5, 0.25, 0.8)
     paper = Planner(p).plan(scan, goal, 0.0)
     ahead = Planner(p).plan(scan, goal, 0.0, movers)
     reach = np.minimum(np.maximum(scan.basis()[:, :2] @ goal, 0.0), paper.D[:-1])
@@ -125,9 +129,7 @@ def test_escape_moves_out_of_the_way_and_never_towards_a_wall():
     scan = ScanInput(ranges=ranges, angle_min=float(angles[0]),
                      angle_increment=2 * math.pi / n, velocities=vel, moving=moving,
                      bodies=ahead.copy())
-    tracks = TrackSnapshot(np.array([1]), np.array([[0.7, 0.0]]), np.array([[-1.2, 0.0]]),
-                           np.array([0.2]), np.array([True]), np.array([10]), np.array([0.05]))
-    movers = movers_in_scan_frame(tracks, np.zeros(3), 0.1)
+    movers = _one_mover(0.7, -1.2, 0.2, 0.05)
     hold = Planner(p).plan(scan, np.array([3.0, 0.0]), 0.0)
     assert hold.status == "holding"
     out = Planner(p).plan(scan, np.array([3.0, 0.0]), 0.0, movers)
