@@ -9,7 +9,8 @@ input stops arriving at all.
 Safety rules, in order: an engaged e-stop, no goal, an invalid or missing scan,
 a pose that is stale, out of order or missing at the scan stamp, each give a
 zero command; the robot moves only on a fresh plan and a fresh pose. A command made
-on a plan carries the stamp of that plan's scan (``plan_stamp``); stops and holds carry None.
+on a plan carries the stamp of that plan's scan (``plan_stamp``) and the end of its
+certificate (``stop_by``, enforced by the receiver); stops and holds carry None.
 
 Input checks beyond decoding (counted in ``rejected`` as ``<input>/<reason>``): a pose or
 goal with |x| or |y| beyond ``WORLD_LIMIT_M`` (``out_of_range``); a pose whose stamp is not
@@ -30,6 +31,7 @@ from functools import partial
 import numpy as np
 
 from schemas.messages import (
+    MAX_STAMP,
     WORLD_LIMIT_M,
     AgentStatus,
     EStop,
@@ -396,7 +398,10 @@ class AgentRuntime:
             self._state = "arrived"
         elif self._state in ("stale", "arrived", "estop", "waiting"):
             self._state = "navigating"
-        cmd = self._command(stamp, v, omega, plan_stamp=self._executing)
+        # the receiver enforces the certificate's end too: a command that arrives late, or
+        # is the last before the poses stop, cannot drive the robot past it
+        stop_by = min(self._plan_stamp + self.params.certified_horizon, MAX_STAMP)
+        cmd = self._command(stamp, v, omega, plan_stamp=self._executing, stop_by=stop_by)
         if self._plan_wall is not None:
             self.stats.latency_ms.append((self._clock() - self._plan_wall) * 1e3)
             self._plan_wall = None
@@ -433,12 +438,12 @@ class AgentRuntime:
         return math.copysign(max(limit, 0.0), v)
 
     def _command(self, stamp: float, v: float, omega: float, answers: bool = True,
-                 plan_stamp: float | None = None) -> Twist2D:
+                 plan_stamp: float | None = None, stop_by: float | None = None) -> Twist2D:
         if not (math.isfinite(v) and math.isfinite(omega)):
             v, omega = 0.0, 0.0
         self._last_cmd = (v, omega)
         return Twist2D(stamp=stamp, v=v, omega=omega, answers_stamp=stamp if answers else None,
-                       plan_stamp=plan_stamp)
+                       plan_stamp=plan_stamp, stop_by=stop_by)
 
     # -- reporting ------------------------------------------------------------------
     def status(self, rejected_on_wire: Counter[str]) -> AgentStatus:

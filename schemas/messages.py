@@ -249,20 +249,27 @@ class Twist2D(Message):
     ``plan_stamp`` is the stamp of the LaserScan whose plan this command executes, so a
     receiver can time a scan end to end (sim_world's scan answers); None when the sender has
     no plan of a scan to execute (no plan yet, holding, stopped, e-stopped, a person's
-    command). Version 2: version 1 had no ``plan_stamp``.
+    command). ``stop_by`` (the scans' clock) is when the plan's certificate ends: the
+    receiver keeps ``|v|`` within what it can brake from by then at its own deceleration
+    limit and stands from then on, whatever the command says, so a command that arrives
+    late or is not followed by another never drives the robot past its certificate; None:
+    no deadline (a person's command, a stop). Version 3: version 2 had no ``stop_by``,
+    version 1 no ``plan_stamp``.
     """
 
     TYPE_TAG: ClassVar[str] = "insetnav/Twist2D"
-    # 2: plan_stamp added. Every field is on the wire, so a version-1 peer would refuse the
-    # new key as "invalid"; the version makes the mismatch say what it is (wrong_version)
-    # both ways, rather than a new decoder taking an old agent's commands as planless.
-    SCHEMA_VERSION: ClassVar[int] = 2
+    # 2: plan_stamp added; 3: stop_by added. Every field is on the wire, so an older peer
+    # would refuse the new key as "invalid"; the version makes the mismatch say what it is
+    # (wrong_version) both ways, rather than a new decoder taking an old agent's commands
+    # as having no deadline.
+    SCHEMA_VERSION: ClassVar[int] = 3
 
     frame_id: FrameId = "base_link"
     v: Finite
     omega: Finite
     answers_stamp: Stamp | None = None
     plan_stamp: Stamp | None = None
+    stop_by: Stamp | None = None
 
 
 class Goal(Message):

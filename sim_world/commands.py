@@ -85,7 +85,7 @@ class CommandGate:
                 self._reject(f"{item.name}/{problem}", item.key)
                 continue
             try:
-                self.world.set_command(body_id, v, omega)
+                self.world.set_command(body_id, v, omega, msg.stop_by)
             except SimError:
                 self._reject(f"{item.name}/refused_by_world", item.key)
                 continue

@@ -80,6 +80,7 @@ class World:
         self._poses = np.empty((0, 3))
         self._commands = np.empty((0, 2))  # clipped [v, omega] per body
         self._stamps = np.empty(0)  # sim time each command was set, -inf: never
+        self._stop_by = np.empty(0)  # sim time each command's certificate ends, inf: none
         self._speeds = np.empty(0)
         self._omegas = np.empty(0)
         self._velocities = np.empty((0, 2))
@@ -133,6 +134,7 @@ class World:
         self._history.add_body(self._poses[-1])
         self._commands = np.vstack([self._commands, [0.0, 0.0]])
         self._stamps = np.append(self._stamps, -np.inf)
+        self._stop_by = np.append(self._stop_by, np.inf)
         self._speeds = np.append(self._speeds, 0.0)
         self._omegas = np.append(self._omegas, 0.0)
         self._velocities = np.vstack([self._velocities, [0.0, 0.0]])
@@ -157,6 +159,7 @@ class World:
         self._commands = np.delete(self._commands, i, axis=0)
         self._velocities = np.delete(self._velocities, i, axis=0)
         self._stamps = np.delete(self._stamps, i)
+        self._stop_by = np.delete(self._stop_by, i)
         self._speeds = np.delete(self._speeds, i)
         self._omegas = np.delete(self._omegas, i)
         self._walker_index.pop(body_id, None)
@@ -199,11 +202,14 @@ class World:
 
     # ---------------------------------------------------------------- commands and stepping
 
-    def set_command(self, body_id: str, v: float, omega: float) -> None:
+    def set_command(self, body_id: str, v: float, omega: float,
+                    stop_by: float | None = None) -> None:
         """Latest command for a driven body, stamped now and clipped to its limits.
 
-        Non-finite values, and commands to a scripted human, are ignored and counted in
-        ``rejected_commands``.
+        ``stop_by`` (sim time s, None: none) is when the certificate of the plan behind the
+        command ends: from then on the body stands, and before it its speed is held to what
+        it can brake from by then (:meth:`step`). Non-finite values, and commands to a
+        scripted human, are ignored and counted in ``rejected_commands``.
         """
         i = self._index(body_id)
         spec = self._specs[i]
@@ -214,6 +220,7 @@ class World:
         self._commands[i, 0] = min(max(v, -spec.v_max), spec.v_max)
         self._commands[i, 1] = min(max(omega, -spec.w_max), spec.w_max)
         self._stamps[i] = self.t
+        self._stop_by[i] = math.inf if stop_by is None else stop_by
 
     def step(self) -> list[CollisionEvent]:
         """Advance one physics step of dt; returns the collisions that started."""
@@ -223,6 +230,8 @@ class World:
             speeds, omegas = np.where(stale, 0.0, self._commands.T)  # stale commands are zero
         else:
             speeds, omegas = self._commands.T.copy()
+        if np.isfinite(self._stop_by).any():
+            speeds, omegas = self._within_certificates(speeds, omegas, dt)
         speeds = self._accelerate(speeds, dt)
         old = self._poses
         new = unicycle_kernel(old, speeds, omegas, dt)
@@ -248,6 +257,21 @@ class World:
         self.step_index += 1
         self._history.record(self.step_index, self._poses)
         return self._account()
+
+    def _within_certificates(self, speeds: np.ndarray, omegas: np.ndarray,
+                             dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Commanded speeds and yaw rates (K,) held to the commands' certificates: ``|v| <=
+        a_max (stop_by - t - 2 dt)``, the ramp the drive can follow (one step behind) to
+        stand still at ``stop_by``, and nothing at all from one step before it. Bodies
+        without an acceleration limit stop at once, one step before their ``stop_by``."""
+        left = self._stop_by - self.t - 2.0 * dt
+        over = left <= 0.0
+        with np.errstate(invalid="ignore"):  # inf * 0 where a body has no limit
+            cap = np.where(over, 0.0, self._a_max * np.maximum(left, 0.0))
+        cap = np.where(np.isnan(cap), np.inf, cap)
+        speeds = np.copysign(np.minimum(np.abs(speeds), cap), speeds)
+        omegas = np.where(self._stop_by - self.t <= dt, 0.0, omegas)
+        return speeds, omegas
 
     def _accelerate(self, wanted: np.ndarray, dt: float) -> np.ndarray:
         """Forward speeds (K,) m/s after one step towards ``wanted`` at most a_max * dt away

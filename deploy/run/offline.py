@@ -65,7 +65,7 @@ def _deliver_frame(item: FrameDelivery, runtimes: Mapping[str, AgentRuntime], wo
         cmd, plan = runtime.on_pose(pose)
         if observer is not None:
             observer(name, pose, cmd, plan)
-        world.set_command(name, cmd.v, cmd.omega)
+        world.set_command(name, cmd.v, cmd.omega, cmd.stop_by)
         if plan is not None:
             plans.append((name, plan))
     return plans

@@ -308,6 +308,22 @@ def test_commands_carry_the_stamp_of_the_scan_whose_plan_they_execute(rt):
     assert moving(cmd) and cmd.plan_stamp == 0.2
 
 
+def test_commands_on_a_plan_carry_the_end_of_its_certificate(rt):
+    """stop_by = the plan's scan stamp + the certified horizon T' (the receiver stands by
+    then, however late this command arrives); commands on no plan carry none."""
+    horizon = rt.params.certified_horizon
+    assert rt.on_pose(pose(0.0))[0].stop_by is None  # no plan yet
+    rt.on_scan(scan(0.0))
+    for t in (0.01, 0.1, 0.19):
+        cmd, _ = rt.on_pose(pose(t))
+        assert moving(cmd) and cmd.stop_by == 0.0 + horizon
+    rt.on_scan(scan(0.2))
+    cmd, _ = rt.on_pose(pose(0.2))
+    assert cmd.stop_by == 0.2 + horizon
+    late, _ = rt.on_pose(pose(0.2 + horizon + 0.01))  # past the certificate: a stop
+    assert not moving(late) and late.stop_by is None
+
+
 def test_a_planner_hold_is_a_plan_of_its_scan(rt):
     rt.on_pose(pose(0.0))
     plan = rt.on_scan(scan(0.0, np.full(BEAMS, 0.17)))  # walled in: no free disc

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import subprocess
 import sys
 
@@ -18,6 +19,7 @@ import pytest
 
 from deploy.run.offline import run_offline
 from schemas.connect import free_port
+from schemas.faults import faults_from_mapping
 from schemas.scenario import load_scenario
 
 from .conftest import REPO
@@ -69,6 +71,7 @@ def test_every_fault_at_once_in_lockstep_completes_and_matches_the_in_process_ru
     assert result.returncode == 0, result.stdout + result.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["success"] and metrics["n_collisions"] == 0
+    assert metrics["uncertified_motion_s"] == 0.0  # late and lost poses included
     sim_log = (out / "logs" / "sim_world.log").read_text()
     assert "lockstep: no" not in sim_log  # never waited for an answer that could not come
     # the faults were really on: the agents counted what the wire did to their input
@@ -83,3 +86,21 @@ def test_every_fault_at_once_in_lockstep_completes_and_matches_the_in_process_ru
     assert offline.faults["scan/lost"] > 0 and offline.faults["pose/teleported"] > 0
     assert len(offline.trajectory) > 2000
     assert rows[: len(offline.trajectory)] == offline.trajectory
+
+
+@pytest.mark.parametrize("pose_faults", [{"delay_s": 0.2, "jitter_s": 0.1},
+                                         {"dropout_hz": 0.5, "dropout_s": 1.0}],
+                         ids=["poses_200ms_late", "pose_dropouts"])
+def test_late_or_missing_poses_never_move_a_robot_past_its_certificate(pose_faults, tmp_path):
+    """The agent's own clock is its poses' stamps, so with late poses (or none) its braking
+    ramp comes too late; the command's stop_by, enforced by sim_world, still stops the robot
+    at the end of the certificate (without it: 8-14 s of uncertified motion per robot)."""
+    scenario_file = tmp_path / "three.toml"
+    scenario_file.write_text(THREE_ROBOTS.replace("duration_s = 40", "duration_s = 12"))
+    scenario = load_scenario(scenario_file)
+    scenario = scenario.model_copy(update={"faults": faults_from_mapping({"pose": pose_faults})})
+    result = run_offline(scenario, keep_trajectory=True)
+    assert result.metrics["uncertified_motion_s"] == 0.0
+    start = {r.id: r.start for r in scenario.robots}
+    last = {row[1]: (float(row[2]), float(row[3])) for row in result.trajectory}
+    assert max(math.dist(start[rid][:2], last[rid]) for rid in start) > 0.1  # it did drive

@@ -77,7 +77,8 @@ STRATEGIES: dict[type[Message], st.SearchStrategy[Message]] = {
     LaserScan: laser_scans(),
     Pose2D: st.builds(Pose2D, stamp=stamps, frame_id=text, x=finite, y=finite, yaw=finite),
     Twist2D: st.builds(Twist2D, stamp=stamps, frame_id=text, v=finite, omega=finite,
-                       answers_stamp=st.none() | stamps, plan_stamp=st.none() | stamps),
+                       answers_stamp=st.none() | stamps, plan_stamp=st.none() | stamps,
+                       stop_by=st.none() | stamps),
     Goal: st.builds(Goal, stamp=stamps, x=finite, y=finite, tolerance=positive),
     PlanInfo: plan_infos(),
     AgentStatus: st.builds(

@@ -74,14 +74,15 @@ CASES: list[tuple[Message, dict[str, object], str]] = [
         ),
     ),
     (
-        Twist2D(stamp=2.0, v=0.22, omega=-1.0, answers_stamp=1.99, plan_stamp=1.8),
-        {"t": "insetnav/Twist2D", "v": 2, "stamp": 2.0, "frame_id": "base_link", "v_": 0.22,
-         "omega": -1.0, "answers_stamp": 1.99, "plan_stamp": 1.8},
+        Twist2D(stamp=2.0, v=0.22, omega=-1.0, answers_stamp=1.99, plan_stamp=1.8,
+                stop_by=2.19),
+        {"t": "insetnav/Twist2D", "v": 3, "stamp": 2.0, "frame_id": "base_link", "v_": 0.22,
+         "omega": -1.0, "answers_stamp": 1.99, "plan_stamp": 1.8, "stop_by": 2.19},
         (
-            "88a174b0696e7365746e61762f54776973743244a17602a57374616d70cb4000000000000000a866"
+            "89a174b0696e7365746e61762f54776973743244a17603a57374616d70cb4000000000000000a866"
             "72616d655f6964a9626173655f6c696e6ba2765fcb3fcc28f5c28f5c29a56f6d656761cbbff00000"
             "00000000ad616e73776572735f7374616d70cb3fffd70a3d70a3d7aa706c616e5f7374616d70cb3f"
-            "fccccccccccccd"
+            "fccccccccccccda773746f705f6279cb4001851eb851eb85"
         ),
     ),
     (
@@ -249,18 +250,29 @@ TWIST2D_V1 = (
 )
 
 
-def test_version_1_twist_is_refused_as_wrong_version() -> None:
-    """An old agent's command is refused by its version, not taken as one without a plan."""
+#: a version-2 Twist2D (before stop_by), as an agent of that version sent it
+TWIST2D_V2 = (
+    "88a174b0696e7365746e61762f54776973743244a17602a57374616d70cb4000000000000000a866"
+    "72616d655f6964a9626173655f6c696e6ba2765fcb3fcc28f5c28f5c29a56f6d656761cbbff00000"
+    "00000000ad616e73776572735f7374616d70cb3fffd70a3d70a3d7aa706c616e5f7374616d70cb3f"
+    "fccccccccccccd"
+)
+
+
+@pytest.mark.parametrize("hexed", [TWIST2D_V1, TWIST2D_V2], ids=["v1", "v2"])
+def test_older_twists_are_refused_as_wrong_version(hexed: str) -> None:
+    """An old agent's command is refused by its version, not taken as one without a plan
+    or without a deadline."""
     with pytest.raises(DecodeError) as info:
-        decode(bytes.fromhex(TWIST2D_V1), Twist2D)
+        decode(bytes.fromhex(hexed), Twist2D)
     assert info.value.reason == "wrong_version"
-    assert Twist2D.SCHEMA_VERSION == 2
+    assert Twist2D.SCHEMA_VERSION == 3
 
 
-def test_twist_without_a_plan_carries_plan_stamp_nil() -> None:
+def test_twist_without_a_plan_carries_plan_stamp_and_stop_by_nil() -> None:
     wire = msgpack.unpackb(encode(Twist2D(stamp=1.0, v=0.0, omega=0.0)), raw=False)
-    assert list(wire)[-2:] == ["answers_stamp", "plan_stamp"]
-    assert wire["plan_stamp"] is None and wire["v"] == 2
+    assert list(wire)[-3:] == ["answers_stamp", "plan_stamp", "stop_by"]
+    assert wire["plan_stamp"] is None and wire["stop_by"] is None and wire["v"] == 3
 
 
 def test_golden_scan_keeps_rep117_values() -> None:

@@ -104,3 +104,59 @@ class _Plan:
     def __init__(self, stamp: float, radius: float, status: str = "ok") -> None:
         self.stamp, self.radius, self.seq, self.status = stamp, radius, 0, status
         self.waypoint_x = self.waypoint_y = 0.0
+
+
+# -- a command's stop_by: the receiver enforces the end of the certificate -----------------
+
+@pytest.mark.parametrize("a_max", [2.5, 1.0, math.inf])
+def test_a_command_never_drives_the_robot_past_its_stop_by(a_max: float):
+    """Brute force over the steps: the speed never changes by more than a_max dt, and every
+    step that ends after stop_by has the robot standing (no forward speed, no turning),
+    although the command asks for full speed the whole time."""
+    mon = CertificateMonitor(0.4)
+    w = _world(a_max, mon)
+    stop_by = 0.4
+    w.on_plan("r1", _Plan(stamp=0.0, radius=0.5))  # certifies [0, 0.4]
+    w.set_command("r1", 0.22, 1.0, stop_by=stop_by)
+    previous, ends = 0.0, []
+    for _ in range(64):
+        w.step()
+        snap = w.snapshot()
+        speed, omega = float(snap.speeds[0]), float(snap.omegas[0])
+        if math.isfinite(a_max):
+            assert abs(speed - previous) <= a_max / HZ + 1e-12
+        if w.t > stop_by - 1e-12:
+            assert speed == 0.0 and omega == 0.0
+            ends.append(w.t)
+        previous = speed
+    assert ends and mon.summary()["uncertified_motion_s"] == 0.0
+    # it did drive while certified: the ramp holds back only what braking needs. Brute
+    # force: the distance of the fastest profile that can stand at stop_by, speed
+    # min(v_max, a t, a (stop_by - t)), within three steps at v_max
+    ts = np.linspace(0.0, stop_by, 40001)
+    ramp = np.minimum(ts, stop_by - ts)
+    reach = np.full_like(ts, 0.22) if math.isinf(a_max) else a_max * ramp
+    ideal = float(np.mean(np.minimum(0.22, reach)) * stop_by)
+    driven = math.hypot(*(w.snapshot().poses[0, :2] - np.array([-2.0, 0.0])))
+    assert ideal - 3 * 0.22 / HZ <= driven <= ideal
+
+
+def test_without_stop_by_the_same_command_drives_on():
+    """The same run without stop_by moves past 0.4 s (the test above can fail)."""
+    mon = CertificateMonitor(0.4)
+    w = _world(2.5, mon)
+    w.on_plan("r1", _Plan(stamp=0.0, radius=0.5))
+    w.set_command("r1", 0.22, 1.0)
+    for _ in range(64):
+        w.step()
+    assert mon.summary()["uncertified_motion_s"] > 0.5
+
+
+def test_a_fresh_stop_by_releases_the_robot():
+    w = _world(2.5)
+    w.set_command("r1", 0.2, 0.0, stop_by=0.0)  # already expired: stands
+    w.step()
+    assert w.snapshot().speeds[0] == 0.0
+    w.set_command("r1", 0.2, 0.0, stop_by=5.0)
+    w.step()
+    assert w.snapshot().speeds[0] == pytest.approx(2.5 / HZ)
