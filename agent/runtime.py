@@ -23,15 +23,13 @@ pose is answered with a zero command; a restarted pose time base drops the adopt
 from __future__ import annotations
 
 import math
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
 
 from schemas.messages import (
-    MAX_STAMP,
     WORLD_LIMIT_M,
     AgentStatus,
     EStop,
@@ -42,12 +40,15 @@ from schemas.messages import (
     Twist2D,
 )
 
+from .certificate import braking_limit, certificate_end, certified_at
 from .errors import InvalidGoalError, InvalidScanError
 from .params import NavigatorParams
 from .perception.pipeline import Perception
 from .planner import PlanResult
 from .policy import make_navigator
 from .pose_buffer import PoseBuffer
+from .pose_jumps import JumpDetector
+from .reports import RuntimeStats, agent_status, holding_info, plan_info
 from .scan import ScanInput
 from .scan_frame import ScanFramer
 
@@ -67,26 +68,6 @@ def _in_world(x: float, y: float) -> bool:
 
 def _built(plan: PendingPlan | None) -> PlanInfo | None:
     return None if plan is None else plan()
-
-
-def _percentile(values: deque[float], q: float) -> float:
-    return float(np.percentile(np.fromiter(values, float), q)) if values else 0.0
-
-
-@dataclass
-class RuntimeStats:
-    """Counters and recent timings reported in AgentStatus."""
-
-    plans: int = 0
-    deadline_misses: int = 0
-    #: commands slowed by the braking ramp of an expiring certificate
-    braking_commands: int = 0
-    #: plans whose disc the robot had left by more than the margin at its first pose after
-    outside_disc_at_adoption: int = 0
-
-    def __post_init__(self) -> None:
-        self.compute_ms: deque[float] = deque(maxlen=2000)
-        self.latency_ms: deque[float] = deque(maxlen=2000)
 
 
 class AgentRuntime:
@@ -112,8 +93,7 @@ class AgentRuntime:
         self.estops: dict[str, bool] = {}
         self._pending_scan: tuple[LaserScan, float] | None = None
         self._last_scan_stamp: float | None = None
-        self._jump_since: float | None = None  # stamp of the first pose of a pending jump
-        self._glitch_stamp: float | None = None  # stamp of the newest pose dropped as a jump
+        self._jumps = JumpDetector(params)
         self._plan_stamp: float | None = None   # scan stamp of the adopted waypoint
         # scan stamp of the plan the navigator executes (commands' plan_stamp); unlike
         # _plan_stamp (staleness of the dynamics) None once the navigator dropped it
@@ -212,29 +192,18 @@ class AgentRuntime:
         return self._control(msg), plan
 
     def _plausible(self, msg: Pose2D) -> bool:
-        """False for a pose farther from the last than the robot can drive (a mocap glitch:
-        labels swapped, a marker jumped), which is dropped and answered with a stop.
-
-        A jump that persists for longer than ``pose_timeout_s`` is the robot's real place
-        (it was carried, or tracking re-acquired it): the history restarts there and the
-        plan is dropped, so the robot moves again only on a scan taken from there.
-        """
-        last_stamp = self.poses.newest_stamp
-        if last_stamp is None or msg.stamp <= last_stamp:
-            return True  # the first pose, or out of order (refused by the buffer)
+        """False for a mocap glitch (agent/pose_jumps.py), dropped and answered with a stop;
+        a jump that lasted is the robot's real place: the history restarts there and the
+        plan is dropped."""
         last = self.poses.newest()
-        jump = math.hypot(msg.x - last[0], msg.y - last[1])
-        if jump <= self.params.v_max * (msg.stamp - last_stamp) + self.params.pose_jump_m:
-            self._jump_since = None
+        verdict = self._jumps.judge(msg.stamp, msg.x, msg.y, self.poses.newest_stamp,
+                                    None if last is None else (last[0], last[1]))
+        if verdict == "ok":
             return True
-        if self._jump_since is None:
-            self._jump_since = msg.stamp
-        self._glitch_stamp = msg.stamp
-        if msg.stamp - self._jump_since <= self.params.pose_timeout_s:
+        if verdict == "implausible":
             self.rejected["pose/implausible_jump"] += 1
             return False
         self.rejected["pose/relocalised"] += 1
-        self._jump_since = None
         self.poses = PoseBuffer()
         self._hold()
         self._plan_stamp = None
@@ -283,7 +252,7 @@ class AgentRuntime:
         if newest is None:
             return None
         # a pose at or after the stamp that came as a glitch settles it as well (no pose)
-        seen = max(newest, self._glitch_stamp or newest)
+        seen = max(newest, self._jumps.glitch_stamp or newest)
         if scan.stamp > seen and scan.stamp - newest <= self.params.pose_timeout_s:
             return None  # the pose for this instant is still on its way
         self._pending_scan = None
@@ -350,33 +319,19 @@ class AgentRuntime:
 
     def _holding_info(self, stamp: float, pose: np.ndarray) -> PlanInfo:
         self._seq += 1
-        empty = np.zeros(0, dtype=np.float32)
-        return PlanInfo(
-            stamp=stamp, seq=self._seq, pose_x=float(pose[0]), pose_y=float(pose[1]),
-            pose_yaw=float(pose[2]), waypoint_x=float(pose[0]), waypoint_y=float(pose[1]),
-            radius=0.0, mode="forward", status="holding", directions=empty, D=empty,
-            compute_ms=0.0,
-        )
+        return holding_info(self._seq, stamp, pose)
 
     def _plan_info(self, stamp: float, pose: np.ndarray, result: PlanResult, compute_ms: float,
                    waypoint: tuple[float, float] | None, n_moving: int) -> PlanInfo:
-        wx, wy = (float(pose[0]), float(pose[1])) if waypoint is None else waypoint
         self._seq += 1
-        return PlanInfo(
-            stamp=stamp, seq=self._seq, pose_x=float(pose[0]), pose_y=float(pose[1]),
-            pose_yaw=float(pose[2]), waypoint_x=wx, waypoint_y=wy,
-            radius=float(result.radius), mode=result.mode, status=result.status,
-            directions=result.directions.astype(np.float32),
-            D=result.D.astype(np.float32), compute_ms=compute_ms, n_moving=n_moving,
-        )
+        return plan_info(self._seq, stamp, pose, result, compute_ms, waypoint, n_moving)
 
     # -- control --------------------------------------------------------------------
     def _control(self, pose_msg: Pose2D) -> Twist2D:
         stamp = pose_msg.stamp
         # a plan is executed only while it is certified: to its scan stamp plus the period at
         # full speed, then braking to a stop by the end of the certified horizon
-        scan_fresh = (self._plan_stamp is not None
-                      and stamp - self._plan_stamp < self.params.certified_horizon)
+        scan_fresh = certified_at(self._plan_stamp, stamp, self.params)
         if self.estopped:
             self._state = "estop"
             return self._command(stamp, 0.0, 0.0)
@@ -400,7 +355,7 @@ class AgentRuntime:
             self._state = "navigating"
         # the receiver enforces the certificate's end too: a command that arrives late, or
         # is the last before the poses stop, cannot drive the robot past it
-        stop_by = min(self._plan_stamp + self.params.certified_horizon, MAX_STAMP)
+        stop_by = certificate_end(self._plan_stamp, self.params)
         cmd = self._command(stamp, v, omega, plan_stamp=self._executing, stop_by=stop_by)
         if self._plan_wall is not None:
             self.stats.latency_ms.append((self._clock() - self._plan_wall) * 1e3)
@@ -429,9 +384,7 @@ class AgentRuntime:
         the robot brakes inside the plan's disc (deploy/docs/safety.md)."""
         if self._plan_stamp is None:
             return 0.0
-        p = self.params
-        limit = p.a_max * (self._plan_stamp + p.certified_horizon - p.latency_s - stamp
-                           - self._pose_interval)
+        limit = braking_limit(self._plan_stamp, stamp, self._pose_interval, self.params)
         if abs(v) <= limit:
             return v
         self.stats.braking_commands += 1
@@ -451,18 +404,7 @@ class AgentRuntime:
         distance = None
         if pose is not None and self.goal is not None:
             distance = math.hypot(pose[0] - self.goal[0], pose[1] - self.goal[1])
-        stats = self.stats
-        return AgentStatus(
-            stamp=self.poses.newest_stamp or 0.0, robot_id=self.robot_id, state=self._state,
-            goal_x=None if self.goal is None else self.goal[0],
-            goal_y=None if self.goal is None else self.goal[1],
-            distance_to_goal=distance, speed=abs(self._last_cmd[0]), plans=stats.plans,
-            compute_ms_median=_percentile(stats.compute_ms, 50),
-            compute_ms_p99=_percentile(stats.compute_ms, 99),
-            latency_ms_median=_percentile(stats.latency_ms, 50),
-            latency_ms_p99=_percentile(stats.latency_ms, 99),
-            deadline_misses=stats.deadline_misses,
-            outside_disc_at_adoption=stats.outside_disc_at_adoption,
-            braking_commands=stats.braking_commands,
-            rejected=dict(self.rejected + rejected_on_wire),
-        )
+        return agent_status(self.stats, stamp=self.poses.newest_stamp or 0.0,
+                            robot_id=self.robot_id, state=self._state, goal=self.goal,
+                            distance_to_goal=distance, speed=abs(self._last_cmd[0]),
+                            rejected=self.rejected + rejected_on_wire)
