@@ -7,6 +7,11 @@ drift ``-(v/R) sin psi``) and ``R' = -K1 tanh(K0 R) |cos psi| <= 0``, so the rob
 never leaves the disc of radius R0 around W. The paper's law is K0 = 1; a gain inside the
 tanh keeps the robot at speed on short waypoints (tanh(R) ~ R below 1 m) and only adds
 ``K1 K0`` to the omega bound (``tanh(K0 R)/R <= K0``).
+
+Given ``v_max``, the speed is saturated: ``|v| = min(K1 tanh(K0 R), v_max)``, so ``K1`` may
+exceed ``v_max`` (full speed from a shorter R on). The drift term uses the saturated speed,
+so ``psi'`` is unchanged, ``R' = -min(K1 tanh(K0 R), v_max) |cos psi| <= 0`` and
+``|omega| <= K2 sqrt(pi/2) + K1 K0`` still (``min(K1 tanh(K0 R), v_max)/R <= K1 K0``).
 """
 
 from __future__ import annotations
@@ -70,8 +75,8 @@ def _check_gains(
     for name, k in (("k1", k1), ("k2", k2), ("k0", k0)):
         if not (math.isfinite(k) and k > 0.0):
             raise InvalidParamsError(f"gain {name} must be finite and > 0, got {k}")
-    if v_max is not None and k1 > v_max * (1 + 1e-9):
-        raise InvalidParamsError(f"k1 = {k1} exceeds v_max = {v_max} (|v| <= k1)")
+    if v_max is not None and not (math.isfinite(v_max) and v_max > 0.0):
+        raise InvalidParamsError(f"v_max must be finite and > 0, got {v_max}")
     if w_max is not None:
         bound = k2 * omega_bound_factor(forward_only) + k1 * k0
         if bound > w_max * (1 + 1e-9):
@@ -93,9 +98,11 @@ def make_fleet_controller(
     """Whole-fleet control law; gains are checked once against the limits.
 
     The returned function takes poses (K, 3) [x, y, yaw] (m, m, rad), waypoints
-    (K, 2) (m), reverse (K,) bool latches, and returns (v (K,) m/s, omega (K,) rad/s).
+    (K, 2) (m), reverse (K,) bool latches, and returns (v (K,) m/s, omega (K,) rad/s);
+    ``|v| <= v_max`` when given (the saturation of the module docstring).
     """
     _check_gains(k1, k2, k0, forward_only, v_max, w_max)
+    v_sat = math.inf if v_max is None else v_max
 
     def control(
         poses: np.ndarray, waypoints: np.ndarray, reverse: np.ndarray
@@ -116,12 +123,15 @@ def make_fleet_controller(
         else:
             sigma = np.where(rev, psi, psi - sgn_psi * np.pi)
             drive = -np.sign(cos_psi)
-        v = k1 * np.tanh(k0 * r) * drive
+        speed = np.minimum(k1 * np.tanh(k0 * r), v_sat)
         # (v/R) sin psi, written with tanh(k0 R)/R so that R = 0 is regular
+        safe = np.where(r > 1e-8, r, 1.0)
+        speed_over_r = np.minimum(k1 * _tanh_over_r(r, k0), np.where(r > 1e-8, v_sat / safe,
+                                                                      np.inf))
         omega = -k2 * np.sqrt(np.abs(sigma)) * np.sign(sigma) + (
-            k1 * _tanh_over_r(r, k0) * drive * np.sin(psi)
+            speed_over_r * drive * np.sin(psi)
         )
-        return v, omega
+        return speed * drive, omega
 
     return control
 
@@ -141,6 +151,7 @@ def make_controller(
     reverse latch to ``(v m/s, omega rad/s)``.
     """
     _check_gains(k1, k2, k0, forward_only, v_max, w_max)
+    v_sat = math.inf if v_max is None else v_max
 
     # scalar twin of make_fleet_controller's law: numpy's per-call overhead dominates
     # at one robot, and this runs at the mocap rate
@@ -157,10 +168,10 @@ def make_controller(
         else:
             sigma = psi if reverse else psi - sgn_psi * math.pi
             drive = -1.0 if cos_psi > 0.0 else (1.0 if cos_psi < 0.0 else 0.0)
-        tanh_over_r = math.tanh(k0 * r) / r if r > 1e-8 else k0
-        v = k1 * math.tanh(k0 * r) * drive
+        speed = min(k1 * math.tanh(k0 * r), v_sat)
+        speed_over_r = min(k1 * (math.tanh(k0 * r) / r), v_sat / r) if r > 1e-8 else k1 * k0
         sgn_sigma = 1.0 if sigma > 0.0 else (-1.0 if sigma < 0.0 else 0.0)
-        omega = -k2 * math.sqrt(abs(sigma)) * sgn_sigma + k1 * tanh_over_r * drive * math.sin(psi)
-        return v, omega
+        omega = -k2 * math.sqrt(abs(sigma)) * sgn_sigma + speed_over_r * drive * math.sin(psi)
+        return speed * drive, omega
 
     return control

@@ -123,8 +123,6 @@ class NavigatorParams(BaseModel):
                 f"range_min ({self.range_min}) must be below range_max ({self.range_max})"
             )
         k1, k2 = self._derive_gains()
-        if k1 > self.v_max * (1 + _LIMIT_SLACK):
-            raise ValueError(f"k1 = {k1} exceeds v_max = {self.v_max} (|v| <= k1)")
         if k2 <= 0.0:
             raise ValueError(
                 f"no positive k2 fits w_max = {self.w_max} with k1 = {k1}: "

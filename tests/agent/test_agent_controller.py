@@ -42,10 +42,13 @@ def _sigma(x, w, rev, forward_only):
     return np.where(rev & (not forward_only), psi, psi - sg * np.pi)
 
 
-@pytest.mark.parametrize("k0", [1.0, 3.0, 6.0])
+@pytest.mark.parametrize(("k1_per_v_max", "k0"),
+                         [(1.0, 1.0), (1.0, 3.0), (1.0, 6.0), (2.0, 1.5), (4.0, 0.75)])
 @pytest.mark.parametrize("forward_only", [False, True])
-def test_bounds_monotone_R_and_finite_time_sigma(forward_only: bool, k0: float) -> None:
-    p = NavigatorParams(forward_only=forward_only, k0=k0)
+def test_bounds_monotone_R_and_finite_time_sigma(forward_only: bool, k1_per_v_max: float,
+                                                 k0: float) -> None:
+    """K1 > v_max saturates the speed at v_max; the bounds and R' <= 0 hold all the same."""
+    p = NavigatorParams(forward_only=forward_only, k0=k0, k1=k1_per_v_max * 0.22)
     k1, k2 = p.gains()
     ctrl = make_fleet_controller(k1, k2, k0=k0, forward_only=forward_only, v_max=p.v_max,
                                  w_max=p.w_max)
@@ -62,7 +65,7 @@ def test_bounds_monotone_R_and_finite_time_sigma(forward_only: bool, k0: float) 
     reached = np.zeros(300, bool)
     steps = max(4000, math.ceil((float(t_reach.max()) + 0.05) / DT))  # every sigma reaches 0
     for i, (xs, v, om) in enumerate(_rk4(ctrl, x, w, rev, steps), start=1):
-        assert np.all(np.abs(v) <= k1 + 1e-12)
+        assert np.all(np.abs(v) <= min(k1, p.v_max) + 1e-12)
         assert np.all(np.abs(om) <= p.w_max + 1e-9)
         r = np.hypot(xs[:, 0], xs[:, 1])
         # R never increases (1e-8 m: RK4 stages straddling the forward-only v switch, where
@@ -114,6 +117,22 @@ def test_speed_law_is_k1_tanh_k0_r(k0: float) -> None:
         assert v == pytest.approx(0.22 * math.tanh(k0 * r), rel=1e-12)
 
 
+def test_speed_saturates_at_v_max() -> None:
+    """With K1 > v_max the speed is min(K1 tanh(K0 R), v_max): faster than K1 = v_max at
+    every R for the same K1 K0 (the same omega bound), never above v_max."""
+    sat = make_controller(0.44, 1.0, k0=1.5, v_max=0.22)
+    plain = make_controller(0.22, 1.0, k0=3.0, v_max=0.22)
+    for r in (0.02, 0.1, 0.3, 0.5, 1.0, 2.5):
+        pose = np.array([r, 0.0, math.pi])  # facing W
+        v, _ = sat(pose, np.zeros(2), False)
+        assert v == pytest.approx(min(0.44 * math.tanh(1.5 * r), 0.22), rel=1e-12)
+        assert v >= plain(pose, np.zeros(2), False)[0]
+    fleet = make_fleet_controller(0.44, 1.0, k0=1.5, v_max=0.22)
+    pose, w = np.array([0.4, 0.3, 2.0]), np.array([0.0, -0.1])
+    fv, fom = fleet(pose[None], w[None], np.array([True]))
+    assert sat(pose, w, True) == (float(fv[0]), float(fom[0]))
+
+
 def test_choose_reverse_latch() -> None:
     w = np.zeros(2)
     assert choose_reverse(np.array([1.0, 0.0, 0.0]), w, False)  # faced away
@@ -123,7 +142,7 @@ def test_choose_reverse_latch() -> None:
 
 @pytest.mark.parametrize(
     ("k1", "k2", "kw"),
-    [(0.3, 1.0, {"v_max": 0.22}), (0.22, 2.2, {"w_max": 2.84}), (0.0, 1.0, {}),
+    [(0.3, 1.0, {"v_max": 0.0}), (0.22, 2.2, {"w_max": 2.84}), (0.0, 1.0, {}),
      (0.1, float("nan"), {}), (0.22, 1.5, {"w_max": 2.84, "forward_only": True}),
      (0.22, 2.0, {"w_max": 2.84, "k0": 4.0}), (0.22, 1.0, {"k0": 0.0})],
 )

@@ -67,7 +67,7 @@ def test_unknown_key_named() -> None:
         params_from_mapping({"v_maxx": 1.0})
 
 
-@pytest.mark.parametrize("bad", [{"k1": 0.5}, {"k2": 3.0}, {"range_min": 9.0}, {"v_max": -1},
+@pytest.mark.parametrize("bad", [{"k1": 1.0}, {"k2": 3.0}, {"range_min": 9.0}, {"v_max": -1},
                                  {"velocity_mode": "psychic"}])
 def test_bad_values_rejected(bad) -> None:
     with pytest.raises(InvalidParamsError, match=next(iter(bad)) if "k" not in bad else "k"):
