@@ -5,13 +5,16 @@ A 2-D LiDAR measures its beams one after the other during one turn: a TurtleBot3
 measured at the stamp, the early beams' points are then off by up to 0.57 rad of bearing (57 cm
 at 1 m) plus the distance driven. Timing convention (insetnav's ``LaserScan``):
 
-    ``stamp`` is the time of the LAST beam, the instant the sweep completes (when the scan
-    exists); beam b (0-based, of B) was measured at ``stamp - (B - 1 - b) * time_increment``;
-    ``scan_time`` is the period between scans. The stamp is so the newest instant the scan
-    describes, and the agent plans as of the stamp with the pose at the stamp.
+    ``stamp`` is the time of the NEWEST beam, the instant the sweep completes (when the scan
+    exists). ``time_increment`` is signed: ``>= 0``, beam b (0-based, of B) was measured at
+    ``stamp - (B - 1 - b) * time_increment`` (beam times run with the beam order, the last
+    beam is the newest); ``< 0``, at ``stamp - b * |time_increment|`` (they run against it,
+    as a LiDAR spinning clockwise under counter-clockwise angles: the first beam is the
+    newest). ``scan_time`` is the period between scans. The stamp is so the newest instant
+    the scan describes, and the agent plans as of the stamp with the pose at the stamp.
     ``sensor_msgs/LaserScan`` stamps the FIRST beam instead; the ROS 2 bridge converts
-    (ours = ros + (B - 1) * time_increment, :func:`deploy.lab.ros2_msgs.ros_to_insetnav_stamp`)
-    and passes time_increment through. ``time_increment = 0``: every beam at the stamp.
+    (:func:`deploy.lab.ros2_msgs.ros_to_insetnav_stamp`) and passes time_increment through.
+    ``time_increment = 0``: every beam at the stamp.
 
 :func:`deskew_scan` moves every beam's return from the robot's pose at the beam's time into
 the scan frame at the stamp: an exact rigid transform per beam, no resampling. The result is
@@ -67,14 +70,18 @@ class DeskewedScan:
 
 
 def beam_time_offsets(beams: int, time_increment: float) -> np.ndarray:
-    """(B,) s each beam was measured before the stamp: ``(B - 1 - b) * time_increment``.
+    """(B,) s >= 0 each beam was measured before the stamp: ``(B - 1 - b) * time_increment``
+    for time_increment >= 0 (the last beam at the stamp), ``b * |time_increment|`` for
+    time_increment < 0 (the first beam at the stamp).
 
-    beams >= 1; time_increment s >= 0 (0: every beam at the stamp). Raises
+    beams >= 1; time_increment s finite, either sign (0: every beam at the stamp). Raises
     InvalidScanError otherwise."""
     if isinstance(beams, bool) or not isinstance(beams, int) or beams < 1:
         raise InvalidScanError(f"a scan needs an integer number of beams >= 1, got {beams!r}")
-    if not (math.isfinite(time_increment) and time_increment >= 0.0):
-        raise InvalidScanError(f"time_increment must be finite and >= 0, got {time_increment}")
+    if not math.isfinite(time_increment):
+        raise InvalidScanError(f"time_increment must be finite, got {time_increment}")
+    if time_increment < 0.0:  # against the beam order: beam 0 is the newest
+        return np.arange(beams, dtype=np.float64) * -time_increment
     return np.arange(beams - 1, -1, -1, dtype=np.float64) * time_increment
 
 

@@ -1,6 +1,7 @@
 """A LiDAR scan put into the robot's scan frame at its stamp, before planning.
 
-Three steps for a rotating LiDAR (``time_increment > 0``; an instant scan passes unchanged):
+Three steps for a rotating LiDAR (``time_increment != 0``, either spin direction; an instant
+scan passes unchanged):
 
 1. **de-skew** (agent/deskew.py): every return moved from the robot's pose at its beam's time
    into the scan frame at the stamp;
@@ -50,7 +51,7 @@ class ScanFramer:
         (the caller plans on the scan as measured)."""
         r = np.asarray(ranges, dtype=np.float64)
         self._beam_dirs = None
-        if not time_increment > 0.0:
+        if time_increment == 0.0:  # every beam at the stamp (a signed increment: either spin)
             return r, None, None
         ages = beam_time_offsets(r.shape[0], time_increment)
         poses = beam_poses(pose_at, stamp, ages)

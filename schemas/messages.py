@@ -181,12 +181,17 @@ class LaserScan(Message):
     """A planar LiDAR scan, field for field ``sensor_msgs/LaserScan`` without intensities.
 
     Angles in rad in ``frame_id`` (counter-clockwise, 0 = forward), times in s, ranges in m.
-    ``stamp`` is the time of the LAST beam, the instant the sweep completes (when the scan
-    exists); beam b (0-based, of B) was measured at ``stamp - (B - 1 - b) * time_increment``
-    (0: every beam at the stamp); ``scan_time`` is the period between scans. The stamp is so
-    the newest instant the scan describes: the agent plans as of the stamp with the pose at
-    the stamp, after de-skewing every beam (agent/deskew.py). ``sensor_msgs/LaserScan``
-    stamps the FIRST beam; the ROS 2 bridge converts (ours = ros + (B - 1) time_increment).
+    ``stamp`` is the time of the NEWEST beam, the instant the sweep completes (when the scan
+    exists). ``time_increment`` (s) is signed, so that either spin direction can be told:
+    ``>= 0``, the beam times run with the beam order and beam b (0-based, of B) was measured
+    at ``stamp - (B - 1 - b) * time_increment`` (the last beam is the newest; 0: every beam
+    at the stamp); ``< 0``, they run against it (a LiDAR spinning clockwise under
+    counter-clockwise angles) and beam b was measured at ``stamp - b * |time_increment|``
+    (the first beam is the newest). ``scan_time`` is the period between scans. The stamp is
+    so the newest instant the scan describes: the agent plans as of the stamp with the pose
+    at the stamp, after de-skewing every beam (agent/deskew.py). ``sensor_msgs/LaserScan``
+    stamps the FIRST beam (beam i at ``stamp + i * time_increment``, either sign); the ROS 2
+    bridge converts (ours = ros + (B - 1) * max(time_increment, 0), the increment unchanged).
     ``ranges`` follows REP-117: ``+inf`` no return, ``-inf`` too close, NaN invalid; other
     values are kept as measured (even outside [range_min, range_max]). Consistency:
     ``len(ranges) - 1`` equals ``(angle_max - angle_min) / angle_increment`` within 1e-3 of a
@@ -199,7 +204,7 @@ class LaserScan(Message):
     angle_min: Finite
     angle_max: Finite
     angle_increment: Positive
-    time_increment: NonNeg
+    time_increment: Finite  # s, signed (see above)
     scan_time: NonNeg
     range_min: NonNeg
     range_max: Finite

@@ -143,7 +143,10 @@ class SensorConfig(_Config):
 
     ``rotating``: the beams are measured one after the other over one scan period
     (``time_increment = 1 / (rate_hz * beams)``; the scan's stamp is its last beam's time), as a
-    turning LiDAR does; false: every beam at the stamp (``time_increment = 0``).
+    turning LiDAR does; false: every beam at the stamp (``time_increment = 0``). ``spin``:
+    the way a rotating LiDAR turns; its beams are listed counter-clockwise either way, so
+    "ccw" measures them in list order and "cw" against it (``time_increment < 0``, the
+    first beam the newest, as the TurtleBot3's LDS-02 does).
     """
 
     beams: Annotated[int, Field(ge=8, le=4096)] = 360
@@ -154,6 +157,7 @@ class SensorConfig(_Config):
     dropout: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
     fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 360.0
     rotating: bool = True
+    spin: Literal["ccw", "cw"] = "ccw"
 
     @model_validator(mode="after")
     def _ranges(self) -> SensorConfig:

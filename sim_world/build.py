@@ -28,7 +28,7 @@ def lidar_spec(scenario: Scenario) -> LidarSpec:
     return LidarSpec(
         beams=sensor.beams, range_min=sensor.range_min, range_max=sensor.range_max,
         fov=math.radians(sensor.fov_deg), noise_std=sensor.noise_std, dropout=sensor.dropout,
-        sweep_time=1.0 / sensor.rate_hz if sensor.rotating else 0.0,
+        sweep_time=1.0 / sensor.rate_hz if sensor.rotating else 0.0, spin=sensor.spin,
     )
 
 

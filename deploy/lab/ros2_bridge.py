@@ -29,6 +29,7 @@ import zenoh
 
 from deploy.errors import Ros2BridgeError, Ros2DecodeError
 from deploy.lab.ros2_msgs import (
+    SCAN_TIMINGS,
     SCAN_TYPE,
     TWIST_STAMPED_TYPE,
     TWIST_TYPE,
@@ -70,11 +71,13 @@ class BridgeSettings:
     hold_rate_hz: float = 10.0
     v_max: float = 0.22  #: m/s, TurtleBot3 Burger
     w_max: float = 2.84  #: rad/s
-    #: how the driver stamps a scan (deploy/lab/ros2_msgs.py): "instant" for the TurtleBot3's
-    #: LDS-02 driver (ld08_driver stamps on publish and lists the beams against the spin, so
-    #: its scans are passed on undistorted, time_increment 0), "rep" for drivers that stamp
-    #: the first beam as sensor_msgs/LaserScan says (then the agent de-skews)
-    scan_timing: ScanTiming = "instant"
+    #: how the driver stamps a scan (deploy/lab/ros2_msgs.py), so that the agent de-skews
+    #: every beam with the pose at its own time: "ld08" for the TurtleBot3's LDS-02 driver
+    #: (it stamps on publish, just after the newest beam, and lists the beams against the
+    #: sensor's clockwise spin: a negative time_increment), "rep" for drivers that stamp the
+    #: first beam as sensor_msgs/LaserScan says, "instant" to pass scans on as taken at the
+    #: stamp (time_increment 0, no de-skew)
+    scan_timing: ScanTiming = "ld08"
 
     def __post_init__(self) -> None:
         validate_id(self.robot_id)
@@ -86,6 +89,8 @@ class BridgeSettings:
         for part in parts:
             if not part.replace("_", "").isalnum():
                 raise Ros2BridgeError(f"--ros-namespace {self.ros_namespace!r}: invalid name")
+        if self.scan_timing not in SCAN_TIMINGS:
+            raise Ros2BridgeError(f"--scan-timing {self.scan_timing!r}: one of {SCAN_TIMINGS}")
         if not (self.cmd_timeout_s > 0 and self.hold_rate_hz > 0 and 0 <= self.domain < 233):
             raise Ros2BridgeError("--cmd-timeout and --hold-rate must be > 0, --domain 0-232")
 
@@ -284,10 +289,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--stamped", action="store_true",
                         help="send TwistStamped (Jazzy with enable_stamped_cmd_vel)")
     parser.add_argument("--domain", type=int, default=0, help="ROS_DOMAIN_ID (rmw_zenoh)")
-    parser.add_argument("--scan-timing", choices=["instant", "rep"], default="instant",
-                        help="instant: the TurtleBot3 LDS-02 driver (stamp on publish, no "
-                        "de-skew); rep: the driver stamps the first beam and sets "
-                        "time_increment (the agent de-skews)")
+    parser.add_argument("--scan-timing", choices=list(SCAN_TIMINGS), default="ld08",
+                        help="ld08: the TurtleBot3 LDS-02 driver (stamp on publish = newest "
+                        "beam, beams listed against the clockwise spin); rep: the driver "
+                        "stamps the first beam as sensor_msgs/LaserScan says; instant: every "
+                        "beam at the stamp, no de-skew (default ld08)")
     parser.add_argument("--range-min", type=float, default=0.16, help="sensor range min (m)")
     parser.add_argument("--range-max", type=float, default=8.0, help="sensor range max (m)")
     parser.add_argument("--mount", nargs=3, type=float, default=[-0.032, 0.0, 0.0],

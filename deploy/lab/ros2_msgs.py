@@ -11,15 +11,21 @@ What the LDS-02 (ld08) driver sends is sanitised before it reaches an agent:
 * The LiDAR sits off the base centre (TurtleBot3 Burger: 32 mm behind it): beams are
   moved into the base frame, whose origin is the robot centre the agent assumes.
 * Stamps: ``sensor_msgs/LaserScan``'s header stamp is the acquisition time of the FIRST beam,
-  beam i at ``stamp + i * time_increment``; ours is the time of the LAST beam (the instant
-  the sweep completes, :mod:`agent.deskew`), beam b at ``stamp - (B - 1 - b) *
-  time_increment``. The decoder converts (:func:`ros_to_insetnav_stamp`, and back
-  :func:`insetnav_to_ros_stamp`); time_increment passes through. Beams whose times run
-  against their order (a negative time_increment, or a clockwise scan turned round) cannot be
-  told in our convention (time_increment >= 0): such a scan keeps its newest beam's time as
-  its stamp and comes out with time_increment 0 (no de-skew rather than a wrong one).
-  ``timing="instant"`` is for drivers that do not stamp the first beam: the header stamp is
-  kept and time_increment is 0.
+  beam i at ``stamp + i * time_increment``; ours is the time of the NEWEST beam (the instant
+  the sweep completes, :mod:`agent.deskew`), with a signed time_increment: ``>= 0``, beam b
+  at ``stamp - (B - 1 - b) * time_increment``; ``< 0``, at ``stamp - b * |time_increment|``.
+  The two increments are the same number (beam b is ``b * time_increment`` after beam 0 in
+  both); only the stamp moves, by ``(B - 1) * time_increment`` when that is positive
+  (:func:`ros_to_insetnav_stamp`, and back :func:`insetnav_to_ros_stamp`). A clockwise scan
+  turned round keeps every beam's time: its increment changes sign.
+* ``timing`` (:data:`ScanTiming`) says how a driver fills the header stamp and
+  time_increment: "rep" as ``sensor_msgs/LaserScan`` documents them; "ld08" as the
+  TurtleBot3's LDS-02 driver (ROBOTIS-GIT/ld08_driver) really does: it stamps on publish,
+  just after the newest beam, and lists its beams counter-clockwise from 0 while the sensor
+  turns clockwise, so the beam times run against the list, newest first from the seam of
+  the turn (:data:`LD08_SEAM_RAD`); its time_increment is the magnitude (positive). The
+  decoder starts the beam list at that seam and reads the increment as negative.
+  "instant" keeps the header stamp and sets time_increment 0 (no de-skew).
 """
 
 from __future__ import annotations
@@ -37,15 +43,25 @@ from deploy.errors import Ros2BridgeError, Ros2DecodeError
 from schemas.angles import wrap_angle
 from schemas.messages import MAX_BEAMS, LaserScan
 
-__all__ = ["SCAN_TYPE", "TWIST_STAMPED_TYPE", "TWIST_TYPE", "Distro", "Mount", "ScanTiming",
-           "SensorLimits", "insetnav_to_ros_stamp", "make_cmd_encoder", "make_scan_decoder",
-           "rmw_zenoh_key", "ros_to_insetnav_stamp", "sanitise_ranges", "to_base_frame",
-           "typestore"]
+__all__ = ["LD08_SEAM_RAD", "SCAN_TIMINGS", "SCAN_TYPE", "TWIST_STAMPED_TYPE", "TWIST_TYPE",
+           "Distro", "Mount", "ScanTiming", "SensorLimits", "insetnav_to_ros_stamp",
+           "make_cmd_encoder", "make_scan_decoder", "rmw_zenoh_key", "ros_to_insetnav_stamp",
+           "sanitise_ranges", "to_base_frame", "typestore"]
 
 Distro = Literal["humble", "jazzy"]
 #: how a driver's header stamp and time_increment are read: "rep" as sensor_msgs/LaserScan
-#: documents them (the stamp is the first beam's time), "instant" as one instant (the stamp)
-ScanTiming = Literal["rep", "instant"]
+#: documents them (the stamp is the first beam's time), "ld08" as the LDS-02 driver fills
+#: them (the stamp is the newest beam's, the beams listed against the spin), "instant" as
+#: one instant (the stamp)
+ScanTiming = Literal["rep", "ld08", "instant"]
+SCAN_TIMINGS: Final = ("rep", "ld08", "instant")
+#: rad: where, counter-clockwise in its own frame, the LDS-02 driver's turn begins and ends.
+#: The driver cuts a turn where the sensor's raw (clockwise) angle wraps at 0 and turns every
+#: point to a counter-clockwise angle of 360 deg - raw + atan((0.11923 d - 20.14) / (d + 5.9))
+#: (d mm, its optical offset); for any range beyond 1.5 m that shift is 6.2-6.8 deg, its limit
+#: atan(0.11923). Starting the list there leaves only nearer returns just below the seam
+#: (1.2 deg wide at 1 m, 3.9 deg at 0.3 m) with a beam time one turn off.
+LD08_SEAM_RAD: Final = math.atan(0.11923)
 SCAN_TYPE: Final = "sensor_msgs/msg/LaserScan"
 TWIST_TYPE: Final = "geometry_msgs/msg/Twist"
 TWIST_STAMPED_TYPE: Final = "geometry_msgs/msg/TwistStamped"
@@ -93,26 +109,49 @@ class Mount:
 
 
 def ros_to_insetnav_stamp(ros_stamp: float, beams: int, time_increment: float) -> float:
-    """Our stamp (s, the last beam's time) of a ROS scan stamped at its first beam:
-    ``ros_stamp + (beams - 1) * time_increment`` (beams >= 1, time_increment s >= 0)."""
-    return ros_stamp + (beams - 1) * time_increment
+    """Our stamp (s, the newest beam's time) of a ROS scan stamped at its first beam, beam i
+    at ``ros_stamp + i * time_increment`` (s, either sign): ``ros_stamp + (beams - 1) *
+    time_increment`` when that is later (the last beam is the newest), else ``ros_stamp``."""
+    return ros_stamp + (beams - 1) * max(time_increment, 0.0)
 
 
 def insetnav_to_ros_stamp(stamp: float, beams: int, time_increment: float) -> float:
-    """The ROS header stamp (s, the first beam's time) of our scan stamped at its last beam:
-    ``stamp - (beams - 1) * time_increment``; the inverse of :func:`ros_to_insetnav_stamp`."""
-    return stamp - (beams - 1) * time_increment
+    """The ROS header stamp (s, the first beam's time) of our scan stamped at its newest beam:
+    ``stamp - (beams - 1) * max(time_increment, 0)``; the inverse of
+    :func:`ros_to_insetnav_stamp` (the time_increment is the same in both)."""
+    return stamp - (beams - 1) * max(time_increment, 0.0)
 
 
 def _insetnav_timing(ros_stamp: float, beams: int, time_increment: float,
                      reversed_: bool) -> tuple[float, float]:
-    """(stamp, time_increment) in our convention of a ROS scan whose beam i was measured at
-    ``ros_stamp + i * time_increment``, its beams reversed into our order when ``reversed_``."""
-    step = -time_increment if reversed_ else time_increment  # along our beam order
-    first = ros_stamp + (beams - 1) * time_increment if reversed_ else ros_stamp
-    if step < 0.0:  # times run against our order: keep the newest, which is our first beam
-        return first, 0.0
-    return ros_to_insetnav_stamp(first, beams, step), step
+    """(stamp, signed time_increment) in our convention of a ROS scan whose beam i was
+    measured at ``ros_stamp + i * time_increment``, its beams reversed into our order when
+    ``reversed_``: our beam b is the message's beam B - 1 - b, so the first of ours was
+    measured at the message's last time and each next one ``time_increment`` earlier."""
+    if reversed_:
+        ros_stamp += (beams - 1) * time_increment
+        time_increment = 0.0 - time_increment  # not -x: an instant scan stays +0.0
+    return ros_to_insetnav_stamp(ros_stamp, beams, time_increment), time_increment
+
+
+def _ld08_seam_start(ranges: np.ndarray, angle_min: float,
+                     angle_increment: float) -> tuple[np.ndarray, float]:
+    """A counter-clockwise LDS-02 turn (ranges (n,), angles rad) started at the driver's
+    seam: the first beam at or past :data:`LD08_SEAM_RAD` (modulo one turn) comes first, the
+    ones below it go to the end, their angles a turn on.
+
+    The driver's bins run from its smallest angle up to its largest and so usually stop one
+    bin short of the turn: the turn is first completed with invalid (NaN) beams, so that the
+    moved beams keep their angles to within half a bin (the driver quantises to a whole
+    one). Less than a turn (more than two bins missing) is left as it is."""
+    n = ranges.shape[0]
+    turn = round(_TWO_PI / angle_increment)
+    if not n <= turn <= min(n + 2, MAX_BEAMS):
+        return ranges, angle_min
+    full = np.concatenate([ranges, np.full(turn - n, np.nan)])
+    past = np.mod(angle_min + angle_increment * np.arange(turn) - LD08_SEAM_RAD, _TWO_PI)
+    first = int(np.argmin(past))
+    return np.roll(full, -first), angle_min + first * angle_increment
 
 
 def sanitise_ranges(ranges: np.ndarray, limits: SensorLimits) -> np.ndarray:
@@ -196,12 +235,15 @@ def make_scan_decoder(distro: Distro, limits: SensorLimits, mount: Mount,
     """A function: CDR ``sensor_msgs/LaserScan`` bytes -> our LaserScan in the base frame.
 
     ``timing`` (module docstring): "rep" converts the stamp from the first beam's time to the
-    last's; "instant" keeps the header stamp and sets time_increment 0.
+    newest's, the increment signed along our beam order; "ld08" keeps the header stamp as
+    the newest beam's, starts a full turn at :data:`LD08_SEAM_RAD` and sets time_increment
+    ``-scan_time * angle_increment / 2 pi`` (``-|time_increment|`` without a scan_time);
+    "instant" keeps the header stamp and sets time_increment 0.
     Raises :class:`Ros2DecodeError` with a reason (``cdr``, ``no_stamp``, ``empty``,
     ``too_many_beams``, ``bad_angles``) for what cannot be used.
     """
-    if timing not in ("rep", "instant"):
-        raise Ros2BridgeError(f"scan timing must be 'rep' or 'instant', got {timing!r}")
+    if timing not in SCAN_TIMINGS:
+        raise Ros2BridgeError(f"scan timing must be one of {SCAN_TIMINGS}, got {timing!r}")
     store = typestore(distro)
 
     def decode(raw: bytes) -> LaserScan:
@@ -225,18 +267,28 @@ def make_scan_decoder(distro: Distro, limits: SensorLimits, mount: Mount,
         clockwise = inc < 0.0
         if clockwise:  # the same beams counter-clockwise
             ranges, a0, inc = ranges[::-1], a0 + (n - 1) * inc, -inc
-        base, a_base = to_base_frame(sanitise_ranges(ranges, limits), a0, inc, mount)
-        a_base = wrap_angle(a_base)
+        scan_time = max(float(msg.scan_time), 0.0) if math.isfinite(msg.scan_time) else 0.0
         increment = float(msg.time_increment)
-        if timing == "rep" and math.isfinite(increment):
+        if not math.isfinite(increment) or increment == 0.0:
+            increment = 0.0  # +0.0 (a -0.0 too): every beam at the stamp
+        if timing == "rep":
             stamp, increment = _insetnav_timing(stamp, n, increment, clockwise)
+        elif timing == "ld08":  # the sensor turns clockwise whichever way the list runs
+            ranges, a0 = _ld08_seam_start(ranges, a0, inc)
+            n = ranges.shape[0]
+            # one bin's share of the period (the driver's own field divides the period by
+            # the bins it filled, one short of the turn: 0.2% long, a bin over the turn)
+            magnitude = scan_time * inc / _TWO_PI if scan_time > 0.0 else abs(increment)
+            increment = -magnitude if magnitude > 0.0 else 0.0
         else:
             increment = 0.0
+        base, a_base = to_base_frame(sanitise_ranges(ranges, limits), a0, inc, mount)
+        a_base = wrap_angle(a_base)
         return LaserScan(
             stamp=stamp, frame_id=frame_id, angle_min=a_base,
             angle_max=a_base + (n - 1) * inc, angle_increment=inc, time_increment=increment,
-            scan_time=max(float(msg.scan_time), 0.0) if math.isfinite(msg.scan_time) else 0.0,
-            range_min=limits.range_min, range_max=limits.range_max, ranges=base)
+            scan_time=scan_time, range_min=limits.range_min, range_max=limits.range_max,
+            ranges=base)
 
     return decode
 

@@ -9,15 +9,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from sim_world.errors import WorldConfigError
 from sim_world.geometry import StaticMap
 
-__all__ = ["ANGLE_PAD", "LidarSpec", "ScanGeometry"]
+__all__ = ["ANGLE_PAD", "SPINS", "LidarSpec", "ScanGeometry", "Spin"]
 
 _TWO_PI = 2.0 * math.pi
+#: the ways a LiDAR can turn, seen from above: counter-clockwise (its beams measured in their
+#: counter-clockwise order) or clockwise (against it)
+Spin = Literal["ccw", "cw"]
+SPINS: tuple[Spin, ...] = ("ccw", "cw")
 # beams within this angle (rad) outside a primitive's exact interval are still intersected;
 # rounding moves a grazing hit by far less (< 1e-9 rad once the near-sensor case is excluded)
 ANGLE_PAD = 1e-6
@@ -32,9 +37,11 @@ class LidarSpec:
     beams: number of beams >= 1; range_min, range_max: m, 0 <= range_min < range_max;
     fov: rad in (0, 2 pi]; noise_std: m, Gaussian noise on returns; dropout: probability
     that a beam reads NaN. sweep_time: s >= 0, the time one scan takes (a rotating LiDAR: one
-    turn, its scan period); beam b of a scan stamped t is measured at
-    ``t - (beams - 1 - b) * time_increment`` (:mod:`sim_world.lidar.sweep`). 0: every beam at
-    the stamp.
+    turn, its scan period); 0: every beam at the stamp. spin: "ccw" or "cw", the way the
+    LiDAR turns; the beams are listed counter-clockwise either way, so "ccw" measures them in
+    list order (beam b of a scan stamped t at ``t - (beams - 1 - b) * time_increment``) and
+    "cw" against it (at ``t - b * |time_increment|``, ``time_increment < 0``), as insetnav's
+    ``LaserScan`` tells them (:mod:`sim_world.lidar.sweep`).
     """
 
     beams: int
@@ -44,6 +51,7 @@ class LidarSpec:
     noise_std: float = 0.0
     dropout: float = 0.0
     sweep_time: float = 0.0
+    spin: Spin = "ccw"
 
     def __post_init__(self) -> None:
         if isinstance(self.beams, bool) or not isinstance(self.beams, int) or self.beams < 1:
@@ -62,6 +70,8 @@ class LidarSpec:
             raise WorldConfigError(f"lidar dropout must be in [0, 1], got {self.dropout}")
         if not (math.isfinite(self.sweep_time) and self.sweep_time >= 0.0):
             raise WorldConfigError(f"lidar sweep_time must be >= 0, got {self.sweep_time}")
+        if self.spin not in SPINS:
+            raise WorldConfigError(f"lidar spin must be one of {SPINS}, got {self.spin!r}")
 
     @property
     def full_turn(self) -> bool:
@@ -81,8 +91,10 @@ class LidarSpec:
 
     @property
     def time_increment(self) -> float:
-        """s between consecutive beams: sweep_time / beams (0 for an instant scan)."""
-        return self.sweep_time / self.beams
+        """s between consecutive beams, signed as ``LaserScan.time_increment``: sweep_time /
+        beams, negative for a clockwise spin (0 for an instant scan)."""
+        step = self.sweep_time / self.beams
+        return 0.0 - step if self.spin == "cw" else step  # not -step: an instant scan is +0.0
 
     @property
     def angle_max(self) -> float:

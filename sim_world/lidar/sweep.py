@@ -4,7 +4,9 @@ A real 2-D LiDAR measures its beams one after the other during a turn (the Turtl
 takes 0.2 s), while the robot and everyone around it move. Convention (insetnav's
 ``LaserScan``): a scan's stamp ``t`` is the time of its LAST beam, the instant the sweep
 completes; beam ``b`` (0-based, of ``B``) is measured at ``t - (B - 1 - b) * time_increment``,
-``time_increment = spec.sweep_time / B`` (:attr:`~sim_world.lidar.spec.LidarSpec.time_increment`).
+``time_increment = spec.sweep_time / B`` (:attr:`~sim_world.lidar.spec.LidarSpec.time_increment`)
+for a LiDAR turning counter-clockwise, with its beams; turning clockwise, against them, at
+``t - b * |time_increment|`` (``time_increment`` negative, beam 0 the newest).
 
 :class:`PoseHistory` keeps every body's pose after each of the last few physics steps; between
 two steps a pose is interpolated linearly (yaw on the short arc). :func:`sweep_scans` casts
@@ -18,10 +20,10 @@ the pair's positions at the stamp, the primitive grown by how far the two moved 
 sweep (a disc whose centre moves by at most d, relative to the sensor, stays inside the disc d
 larger; a segment seen from a sensor within d of its stamp position stays inside the capsule
 of radius d). The beams an interval selects are found on the robot's per-beam world
-directions (its yaw at the beam's time plus the beam angle, increasing along the sweep), so a
-turning robot costs no extra beams. Each selected triple is evaluated with the positions at its
-beam's time. With nothing moving, the operands, and so the ranges, are the instant cast's
-(:func:`~sim_world.lidar.cast.cast_scans`) bit for bit.
+directions (its yaw at the beam's time plus the beam angle, increasing along the beam list,
+either spin), so a turning robot costs no extra beams. Each selected triple is evaluated with
+the positions at its beam's time. With nothing moving, the operands, and so the ranges, are
+the instant cast's (:func:`~sim_world.lidar.cast.cast_scans`) bit for bit.
 """
 
 from __future__ import annotations
@@ -113,7 +115,10 @@ class PoseHistory:
 
 def beam_steps(step: int, beams: int, time_increment: float, dt: float) -> np.ndarray:
     """(B,) time of every beam of a scan stamped at physics step ``step``, in steps (float):
-    ``step - (B - 1 - b) * time_increment / dt`` (time_increment and dt in s)."""
+    ``step - (B - 1 - b) * time_increment / dt`` for time_increment >= 0, ``step - b *
+    |time_increment| / dt`` for time_increment < 0 (time_increment and dt in s)."""
+    if time_increment < 0.0:  # a clockwise spin: beam 0 is the newest
+        return step - np.arange(beams, dtype=np.float64) * (-time_increment / dt)
     return step - np.arange(beams - 1, -1, -1, dtype=np.float64) * (time_increment / dt)
 
 
@@ -148,7 +153,8 @@ def sweep_scans(
         ScanGeometry.build(spec, smap))
     beams = spec.beams
     u = beam_steps(step, beams, spec.time_increment, dt)
-    first, states = history.window(math.floor(u[0]))
+    oldest = int(np.argmin(u))  # the first beam (ccw spin) or the last (cw)
+    first, states = history.window(math.floor(u[oldest]))
     if states.shape[1] != rad.shape[0]:
         raise InvalidInputError(f"{rad.shape[0]} radii for {states.shape[1]} bodies")
     n_states, n_r = states.shape[0], idx.shape[0]
@@ -169,7 +175,7 @@ def sweep_scans(
     spin_ok = np.abs(sensor[2, :, -1] - sensor[2, :, 0]) <= _MAX_TURN
     if beams > 1:
         spin_ok &= np.logical_and.reduce(np.diff(phi, axis=1) > 0.0, axis=1)
-    moved = states[k0[0]:, :, :2] - states[-1, :, :2]  # from the stamp, during the sweep
+    moved = states[k0[oldest]:, :, :2] - states[-1, :, :2]  # from the stamp, during the sweep
     travel = np.hypot(moved[..., 0], moved[..., 1]).max(axis=0)  # (K,) m, a vertex is farthest
     out = np.full(n_r * beams, np.inf)
     if n_r:

@@ -3,7 +3,10 @@
 The wall test casts a real rotating scan in sim_world (beam b at its own instant) of a robot
 turning at w_max 1 m from a straight wall, de-skews it with poses from a PoseBuffer fed by the
 world's states, and checks the wall comes out straight and at the right place, and that it
-does not without de-skewing. The transform itself is checked against a per-point brute force.
+does not without de-skewing, for a LiDAR spinning either way (clockwise: beam times against
+the beam order, a negative time_increment). The cast itself is checked beam by beam against
+the wall line hit from the robot's pose at that beam's own time. The transform is checked
+against a per-point brute force, the beam times against their definition.
 """
 
 from __future__ import annotations
@@ -30,20 +33,37 @@ V_MAX = 0.22  # m/s
 WALL_X = 1.0  # m: the wall is the line x = 1, the robot starts at the origin
 
 
-def _wall_scan(v: float, w: float):
+def _wall_scan(v: float, w: float, spin: str = "ccw"):
     """A robot at the origin, 1 m from the wall x = 1, driving (v, w) for 0.5 s; its
-    rotating 360-beam scan at 5 Hz and a PoseBuffer of its poses at every physics step."""
+    rotating 360-beam scan at 5 Hz (LiDAR turning ``spin``), a PoseBuffer of its poses at
+    every physics step and those poses (K, 4) [t, x, y, yaw] for an oracle of its own."""
     smap = make_static_map((-6, -6, 6, 6), False, [], [(WALL_X, -5.0, WALL_X, 5.0)])
-    spec = LidarSpec(360, 0.16, 8.0, sweep_time=0.2)
+    spec = LidarSpec(360, 0.16, 8.0, sweep_time=0.2, spin=spin)
     robot = BodySpec("r", "robot", 0.105, (0.0, 0.0, 0.3), V_MAX, W_MAX)
     world = World(smap, [robot], spec, 100.0, 5.0, 10.0, np.random.default_rng(0))
     buffer = PoseBuffer(capacity=100)
-    buffer.add(world.t, *world.snapshot().poses[0])
+    track = [(world.t, *world.snapshot().poses[0])]
     world.set_command("r", v, w)
     for _ in range(50):
         world.step()
-        buffer.add(world.t, *world.snapshot().poses[0])
-    return world.scans(["r"])[0].astype(np.float64), spec, world.t, buffer
+        track.append((world.t, *world.snapshot().poses[0]))
+    for row in track:
+        buffer.add(*row)
+    return world.scans(["r"])[0].astype(np.float64), spec, world.t, buffer, np.array(track)
+
+
+def _wall_range_at(track: np.ndarray, t: float, angle: float) -> float:
+    """Brute force: the range along a beam at ``angle`` (rad, robot frame) from the robot's
+    pose at time t (linear between the recorded steps, yaw unwrapped) to the wall x = 1."""
+    yaw = np.unwrap(track[:, 3])
+    x, y, heading = (float(np.interp(t, track[:, 0], col)) for col in (track[:, 1],
+                                                                       track[:, 2], yaw))
+    c = math.cos(heading + angle)
+    if c <= 0.0:
+        return math.inf
+    r = (WALL_X - x) / c
+    hit_y = y + r * math.sin(heading + angle)
+    return r if abs(hit_y) <= 5.0 and r <= 8.0 else math.inf
 
 
 def _wall_error(points: np.ndarray, stamp_pose: np.ndarray) -> tuple[float, float, float]:
@@ -59,9 +79,18 @@ def _wall_error(points: np.ndarray, stamp_pose: np.ndarray) -> tuple[float, floa
     return float(np.abs(world_x - WALL_X).max()), float(residual.max()), abs(float(centre @ normal))
 
 
+@pytest.mark.parametrize("spin", ["ccw", "cw"])
 @pytest.mark.parametrize(("v", "w"), [(0.0, W_MAX), (V_MAX, W_MAX), (V_MAX, -W_MAX)])
-def test_a_wall_seen_while_turning_at_w_max_is_straight_after_deskew(v: float, w: float):
-    ranges, spec, stamp, buffer = _wall_scan(v, w)
+def test_a_wall_seen_while_turning_at_w_max_is_straight_after_deskew(v: float, w: float,
+                                                                      spin: str):
+    ranges, spec, stamp, buffer, track = _wall_scan(v, w, spin)
+    assert (spec.time_increment < 0.0) == (spin == "cw")
+    # the scan is what each beam saw from where the robot was at that beam's own time
+    sweep = spec.sweep_time
+    for b, angle in enumerate(spec.angles()):
+        age = (b if spin == "cw" else spec.beams - 1 - b) * sweep / spec.beams
+        ref = _wall_range_at(track, stamp - age, float(angle))
+        assert ranges[b] == ref or abs(ranges[b] - ref) <= 1e-5, (b, ranges[b], ref)
     offsets = beam_time_offsets(spec.beams, spec.time_increment)
     poses = beam_poses(lambda t: buffer.at(t, 0.05), stamp, offsets)
     stamp_pose = buffer.at(stamp, 0.05)
@@ -83,7 +112,7 @@ def test_a_wall_seen_while_turning_at_w_max_is_straight_after_deskew(v: float, w
 
 
 def test_deskewed_scan_feeds_the_planner_points_on_the_wall():
-    ranges, spec, stamp, buffer = _wall_scan(V_MAX, W_MAX)
+    ranges, spec, stamp, buffer, _ = _wall_scan(V_MAX, W_MAX)
     offsets = beam_time_offsets(spec.beams, spec.time_increment)
     poses = beam_poses(lambda t: buffer.at(t, 0.05), stamp, offsets)
     stamp_pose = buffer.at(stamp, 0.05)
@@ -208,8 +237,24 @@ def test_bad_deskew_inputs_are_refused():
         deskew_scan(*ok[:4], np.array([0.0, np.inf, 0.0]))
     with pytest.raises(InvalidScanError):
         beam_time_offsets(0, 0.001)
-    with pytest.raises(InvalidScanError):
-        beam_time_offsets(10, -0.001)
+    for bad_increment in (math.nan, math.inf, -math.inf):
+        with pytest.raises(InvalidScanError):
+            beam_time_offsets(10, bad_increment)
+
+
+@settings(max_examples=300, deadline=None)
+@given(beams=st.integers(1, 4096), increment=st.floats(-1e-2, 1e-2))
+def test_beam_time_offsets_are_their_definition_for_either_sign(beams: int, increment: float):
+    """By definition: beam b at ``stamp - (B - 1 - b) ti`` for ti >= 0, at ``stamp - b |ti|``
+    for ti < 0; the newest beam at the stamp, none after it."""
+    offsets = beam_time_offsets(beams, increment)
+    assert offsets.shape == (beams,) and offsets.dtype == np.float64
+    for b in range(0, beams, max(1, beams // 97)):  # a spread of beams, and the two ends
+        ref = (beams - 1 - b) * increment if increment >= 0.0 else b * abs(increment)
+        assert offsets[b] == ref
+    assert offsets[-1] == (0.0 if increment >= 0.0 else (beams - 1) * abs(increment))
+    assert offsets[0] == ((beams - 1) * increment if increment >= 0.0 else 0.0)
+    assert float(offsets.min()) == 0.0
 
 
 @settings(max_examples=50, deadline=None)

@@ -147,25 +147,48 @@ def _beam_times_ros(t0: float, n: int, ti: float) -> np.ndarray:
     return t0 + np.arange(n) * ti
 
 
-@pytest.mark.parametrize(("clockwise", "ti"), [(False, 0.0005), (False, -0.0005),
-                                               (True, 0.0005), (True, -0.0005), (False, 0.0)])
-def test_decoded_stamp_and_increment_give_every_beam_its_ros_time(clockwise: bool, ti: float):
-    n = 90
+def _beam_times_ours(stamp: float, n: int, ti: float) -> np.ndarray:
+    """Our LaserScan, by its definition: beam b at stamp - (n - 1 - b) ti for ti >= 0, at
+    stamp - b |ti| for ti < 0."""
+    return np.array([stamp - ((n - 1 - b) * ti if ti >= 0.0 else b * -ti) for b in range(n)])
+
+
+@settings(max_examples=200, deadline=None)
+@given(sec=st.integers(1, 2_000_000_000), nanosec=st.integers(0, 999_999_999),
+       n=st.integers(2, 720), clockwise=st.booleans(),
+       ti=st.one_of(st.just(0.0), st.floats(-0.0009765625, 0.0009765625, width=32)))
+def test_decoded_scan_gives_every_beam_its_ros_time(sec, nanosec, n, clockwise, ti):
+    """Either sign of time_increment, either angle direction: beam for beam, our time of a
+    beam is the ROS time of the message beam it came from (to float64 rounding of the
+    stamp), and the stamp is the newest of them."""
     inc = (-1.0 if clockwise else 1.0) * 2 * math.pi / n
     ranges = np.linspace(1.0, 3.0, n, dtype=np.float32)
     scan = make_scan_decoder("humble", LIMITS, Mount(0.0, 0.0, 0.0))(
-        ros_scan("humble", ranges, inc=inc, time_increment=ti, stamp=(100, 0)))
-    ti32 = float(np.float32(ti))
-    ros_times = _beam_times_ros(100.0, n, ti32)
-    if clockwise:
-        ros_times = ros_times[::-1]  # our beam b is the message's beam n - 1 - b
-    assert scan.stamp == pytest.approx(ros_times.max(), abs=1e-12)  # the newest instant
-    ours = scan.stamp - (n - 1 - np.arange(n)) * scan.time_increment
-    if np.all(np.diff(ros_times) >= 0.0):  # times along our beam order: carried exactly
-        assert scan.time_increment == abs(ti32)
-        np.testing.assert_allclose(ours, ros_times, atol=1e-12)
-    else:  # against it: not expressible with time_increment >= 0, so the scan is instant
-        assert scan.time_increment == 0.0
+        ros_scan("humble", ranges, inc=inc, time_increment=ti, stamp=(sec, nanosec)))
+    t0 = sec + 1e-9 * nanosec
+    ros_times = _beam_times_ros(t0, n, ti)
+    source = np.arange(n)[::-1] if clockwise else np.arange(n)  # our beam b <- message beam
+    np.testing.assert_array_equal(scan.ranges, ranges[source])
+    ours = _beam_times_ours(scan.stamp, n, scan.time_increment)
+    tol = 4.0 * math.ulp(t0)
+    for b in range(n):
+        assert abs(ours[b] - ros_times[source[b]]) <= tol, (b, ours[b], ros_times[source[b]])
+    assert abs(scan.stamp - ros_times.max()) <= tol
+    assert abs(scan.time_increment) == abs(ti)  # never dropped to 0 (no de-skew)
+    if ti == 0.0:
+        assert math.copysign(1.0, scan.time_increment) == 1.0  # +0.0, today's bytes
+
+
+def test_times_against_the_beam_order_come_out_negative():
+    n = 90
+    ranges = np.ones(n, dtype=np.float32)
+    decode = make_scan_decoder("humble", LIMITS, Mount(0.0, 0.0, 0.0))
+    against = decode(ros_scan("humble", ranges, time_increment=-0.0005, stamp=(100, 0)))
+    assert against.stamp == 100.0 and against.time_increment == float(np.float32(-0.0005))
+    turned = decode(ros_scan("humble", ranges, inc=-2 * math.pi / n, time_increment=0.0005,
+                             stamp=(100, 0)))
+    assert turned.time_increment == -float(np.float32(0.0005))
+    assert turned.stamp == pytest.approx(100.0 + 89 * float(np.float32(0.0005)), abs=1e-12)
 
 
 def test_instant_timing_keeps_the_header_stamp():
@@ -174,17 +197,164 @@ def test_instant_timing_keeps_the_header_stamp():
     assert scan.stamp == pytest.approx(1700000000.25) and scan.time_increment == 0.0
     with pytest.raises(Ros2BridgeError):
         make_scan_decoder("jazzy", LIMITS, Mount(), timing="first")  # type: ignore[arg-type]
+    with pytest.raises(Ros2BridgeError):
+        BridgeSettings("tb3_1", scan_timing="first")  # type: ignore[arg-type]
+    assert BridgeSettings("tb3_1").scan_timing == "ld08"  # the TurtleBot3's own driver
 
 
 @settings(max_examples=300, deadline=None)
-@given(stamp=st.floats(0.0, 2e9), beams=st.integers(1, 4096), ti=st.floats(0.0, 1e-3))
+@given(stamp=st.floats(0.0, 2e9), beams=st.integers(1, 4096), ti=st.floats(-1e-3, 1e-3))
 def test_ros_and_insetnav_stamps_round_trip(stamp: float, beams: int, ti: float):
     ours = ros_to_insetnav_stamp(stamp, beams, ti)
-    assert ours == stamp + (beams - 1) * ti
+    assert ours == (stamp + (beams - 1) * ti if ti > 0.0 else stamp)  # the newest beam's
     back = insetnav_to_ros_stamp(ours, beams, ti)
     assert abs(back - stamp) <= 2 * math.ulp(max(ours, 1.0))
     assert abs(ros_to_insetnav_stamp(insetnav_to_ros_stamp(stamp, beams, ti), beams, ti)
                - stamp) <= 2 * math.ulp(max(stamp, 1.0))
+
+
+# -- the LDS-02 driver's scans, as it builds them -----------------------------------------
+
+LDS_RATE_HZ = 2300.0  # samples per second
+
+
+def _lds_shift_deg(d_mm: float) -> float:
+    """The driver's per-point angle correction for its optical offset (deg, d in mm)."""
+    return math.degrees(math.atan((0.11923 * d_mm - 20.14) / (d_mm + 5.9)))
+
+
+def ld08_turn(range_at, speed_dps: float = 1800.0, t_start: float = 1000.0):
+    """One turn as the ld08 driver publishes it, built sample by sample: the sensor turns
+    clockwise, sample k at ``t_start + k / 2300`` s with raw (clockwise) angle ``k speed /
+    2300`` deg from 0 to 360; each becomes the counter-clockwise angle ``360 - raw + shift``
+    (mod 360), the turn is sorted by angle and binned at ``speed / 2300`` deg from the smallest
+    (the first sample of a bin kept); the header stamp is the newest sample's time.
+    ``range_at(t, raw_deg)`` gives a sample's range (m; inf: no return, which the driver
+    drops). Returns (CDR bytes, per-bin sample time (n,) s (NaN: an empty bin), bin angles
+    (n,) rad)."""
+    step = speed_dps / LDS_RATE_HZ
+    samples = int(360.0 / step)
+    points = []
+    for k in range(samples):
+        raw = k * step
+        d = range_at(t_start + k / LDS_RATE_HZ, raw)
+        if not math.isfinite(d):
+            continue
+        rh = 360.0 - raw + _lds_shift_deg(1000.0 * d)
+        rh = rh - 360.0 if rh > 360.0 else rh + 360.0 if rh < 0.0 else rh
+        points.append((rh, d, t_start + k / LDS_RATE_HZ))
+    points.sort(key=lambda p: p[0])
+    a_min, a_max = math.radians(points[0][0]), math.radians(points[-1][0])
+    inc = math.radians(step)
+    n = math.ceil((a_max - a_min) / inc)
+    ranges = np.full(n, np.nan, dtype=np.float32)
+    times = np.full(n, np.nan)
+    for rh, d, t in points:
+        i = int((math.radians(rh) - a_min) / inc)
+        if 0 <= i < n and math.isnan(times[i]):
+            ranges[i], times[i] = d, t
+    newest = t_start + (samples - 1) / LDS_RATE_HZ  # the driver stamps just after it
+    ts = get_typestore(STORES["humble"])
+    T = ts.types
+    msg = T["sensor_msgs/msg/LaserScan"](
+        header=T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=int(newest),
+                                                   nanosec=round((newest % 1.0) * 1e9)),
+            frame_id="base_scan"),
+        angle_min=a_min, angle_max=a_max, angle_increment=inc,
+        time_increment=(360.0 / speed_dps) / ((a_max - a_min) / inc),
+        scan_time=360.0 / speed_dps, range_min=0.0, range_max=100.0, ranges=ranges,
+        intensities=np.zeros(n, dtype=np.float32))
+    return bytes(ts.serialize_cdr(msg, "sensor_msgs/msg/LaserScan")), times, (
+        a_min + inc * np.arange(n))
+
+
+@pytest.mark.parametrize("range_m", [0.3, 0.5, 1.0, 3.0, 7.5])
+def test_ld08_timing_gives_every_beam_of_a_driver_turn_its_sample_time(range_m: float):
+    raw, times, bin_angles = ld08_turn(lambda t, raw_deg: range_m)
+    scan = make_scan_decoder("humble", LIMITS, Mount(0.0, 0.0, 0.0), timing="ld08")(raw)
+    n = scan.ranges.shape[0]  # the driver's bins, completed to one turn
+    inc = scan.angle_increment
+    assert n == round(2 * math.pi / inc) and scan.time_increment < 0.0
+    assert times.shape[0] in (n - 1, n)
+    times = np.concatenate([times, np.full(n - times.shape[0], np.nan)])
+    bin_angles = bin_angles[0] + inc * np.arange(n)
+    ours = _beam_times_ours(scan.stamp, n, scan.time_increment)
+    # our beam b holds the driver's bin (b + first) mod n, at that bin's angle (mod 2 pi)
+    first = int(np.argmin(np.abs(np.angle(np.exp(1j * (bin_angles - scan.angle_min))))))
+    assert math.degrees(bin_angles[first]) >= 6.8 > math.degrees(bin_angles[first - 1])
+    source = (np.arange(n) + first) % n
+    gap = np.angle(np.exp(1j * (scan.angles() - bin_angles[source])))
+    assert np.abs(gap).max() <= 0.5 * inc  # the few moved past the seam: < half a bin
+    err = np.abs(ours - times[source])
+    seen = np.isfinite(err)
+    assert np.count_nonzero(seen) >= 0.75 * n  # the driver leaves some bins empty (NaN)
+    # the driver's shift at this range puts its turn's seam this far below ours
+    seam_gap = math.radians(6.8 - _lds_shift_deg(1000.0 * range_m))
+    # beams in that gap were measured first in the turn, not last: one turn off, and only
+    # there (none from 3 m on: the shift is within a bin of its limit)
+    late = seen & (err > 0.1)
+    assert np.all(np.abs(err[late] - 0.2) <= 0.01)
+    assert np.count_nonzero(late) <= math.ceil(seam_gap / inc)
+    # every other beam within a sample (0.43 ms) plus the gap's time of when it was measured
+    # (2.2 ms at 0.3 m); read as one instant (timing "instant") they are up to 0.2 s off
+    tolerance = (seam_gap / inc + 1.01) / LDS_RATE_HZ
+    assert err[seen & ~late].max() <= tolerance
+    instant = make_scan_decoder("humble", LIMITS, Mount(0.0, 0.0, 0.0), timing="instant")(raw)
+    assert np.nanmax(np.abs(instant.stamp - times)) >= 0.19
+
+
+def test_ld08_timing_de_skews_a_wall_the_driver_saw_while_turning():
+    """A robot spinning at w_max 1 m from the wall x = 1 (its centre on the LiDAR): the
+    driver-built turn, each sample ranged from the pose at its own time. Oracle: the same
+    beams de-skewed with their samples' true times. Decoded with ld08 timing and de-skewed,
+    every point is within 1 cm of the oracle's (but for the beam or two the seam mistimes);
+    decoded as one instant (timing "instant") points are off by decimetres. (The driver's
+    bins floor a point's angle by up to one bin, 0.78 deg: that is in both.)"""
+    w, t_start = 2.84, 1000.0
+
+    def yaw_at(t: float) -> float:
+        return w * (t - t_start)
+
+    def range_at(t: float, raw_deg: float) -> float:
+        # the driver turns each sample to 360 - raw + shift(d): the range along that angle
+        d = 1.0
+        for _ in range(20):  # the range fixes the shift, the shift the beam's direction
+            direction = math.radians(360.0 - raw_deg + _lds_shift_deg(1000.0 * d)) + yaw_at(t)
+            c = math.cos(direction)
+            if c <= 0.2:
+                return math.inf
+            d = 1.0 / c
+        return d if d <= 8.0 else math.inf
+
+    raw, times, bin_angles = ld08_turn(range_at, t_start=t_start)
+    from agent.deskew import beam_time_offsets, deskew_scan
+
+    def points(scan, offsets: np.ndarray) -> np.ndarray:
+        poses = np.column_stack([np.zeros((offsets.shape[0], 2)),
+                                 [yaw_at(scan.stamp - o) for o in offsets]])
+        stamp_pose = np.array([0.0, 0.0, yaw_at(scan.stamp)])
+        out = deskew_scan(scan.ranges.astype(np.float64), scan.angles(), offsets, poses,
+                          stamp_pose)
+        return out.ranges[:, None] * np.column_stack([np.cos(out.angles), np.sin(out.angles)])
+
+    scan = make_scan_decoder("humble", LIMITS, Mount(0.0, 0.0, 0.0), timing="ld08")(raw)
+    n = scan.ranges.shape[0]
+    times = np.concatenate([times, np.full(n - times.shape[0], np.nan)])
+    bin_angles = bin_angles[0] + scan.angle_increment * np.arange(n)
+    first = int(np.argmin(np.abs(np.angle(np.exp(1j * (bin_angles - scan.angle_min))))))
+    true_age = scan.stamp - times[(np.arange(n) + first) % n]
+    hit = np.isfinite(true_age) & np.isfinite(scan.ranges)
+    assert np.count_nonzero(hit) > 100
+    oracle = points(scan, np.where(hit, np.maximum(true_age, 0.0), 0.0))[hit]  # stamp: 1 ns
+    heading = yaw_at(scan.stamp)
+    world_x = oracle[:, 0] * math.cos(heading) - oracle[:, 1] * math.sin(heading)
+    assert np.abs(world_x - 1.0).max() <= 0.05  # the oracle sees the wall (bins and all)
+    deskewed = points(scan, beam_time_offsets(n, scan.time_increment))[hit]
+    assert np.sort(np.hypot(*(deskewed - oracle).T))[-3] <= 0.01  # all but at most 2 beams
+    # timing "instant": every beam at the header stamp, so nothing is de-skewed
+    as_instant = points(scan, np.zeros(n))[hit]
+    assert np.hypot(*(as_instant - oracle).T).max() > 0.1
 
 
 @pytest.mark.parametrize(("raw", "reason"), [
@@ -387,6 +557,8 @@ def test_bridge_process_translates_both_ways_and_holds_zero_on_estop_and_timeout
         scan = next((i.msg for i in inbox.drain() if isinstance(i.msg, LaserScan)), None)
     assert scan is not None, children.log("bridge")
     assert scan.range_max == 8.0 and np.isnan(scan.ranges).sum() >= 1
+    # the default timing is the ld08 driver's: the header stamp, times against the beams
+    assert scan.stamp == pytest.approx(1700000000.25) and scan.time_increment < 0.0
     # e-stop engaged (latched, put before the bridge started): commands are not forwarded
     t0 = time.monotonic()
     for _ in range(10):

@@ -45,7 +45,7 @@ def laser_scans(draw: st.DrawFn) -> LaserScan:
     return LaserScan(
         stamp=draw(stamps), frame_id=draw(text), angle_min=angle_min,
         angle_max=angle_min + inc * (n - 1), angle_increment=inc,
-        time_increment=draw(nonneg), scan_time=draw(nonneg), range_min=rmin,
+        time_increment=draw(finite), scan_time=draw(nonneg), range_min=rmin,  # ti: signed
         range_max=rmin + draw(positive), ranges=ranges,
     )
 

@@ -64,6 +64,25 @@ CASES: list[tuple[Message, dict[str, object], str]] = [
         ),
     ),
     (
+        # a clockwise spin: time_increment -2^-11 s, beam 0 the newest
+        LaserScan(stamp=12.5, angle_min=0.0, angle_max=1.5, angle_increment=0.5,
+                  time_increment=-0.00048828125, scan_time=0.2, range_min=0.16, range_max=8.0,
+                  ranges=np.array([1.0, NAN, INF, -INF], dtype=np.float32)),
+        {"t": "insetnav/LaserScan", "v": 1, "stamp": 12.5, "frame_id": "base_scan",
+         "angle_min": 0.0, "angle_max": 1.5, "angle_increment": 0.5,
+         "time_increment": -0.00048828125, "scan_time": 0.2, "range_min": 0.16,
+         "range_max": 8.0, "ranges": f32(1.0, NAN, INF, -INF)},
+        (
+            "8ca174b2696e7365746e61762f4c617365725363616ea17601a57374616d70cb4029000000000000"
+            "a86672616d655f6964a9626173655f7363616ea9616e676c655f6d696ecb0000000000000000a961"
+            "6e676c655f6d6178cb3ff8000000000000af616e676c655f696e6372656d656e74cb3fe000000000"
+            # float64 -2^-11: sign 1, exponent 1023 - 11 = 0x3f4, mantissa 0
+            "0000ae74696d655f696e6372656d656e74cbbf40000000000000a97363616e5f74696d65cb3fc999"
+            "999999999aa972616e67655f6d696ecb3fc47ae147ae147ba972616e67655f6d6178cb4020000000"
+            "000000a672616e676573c4100000803f0000c07f0000807f000080ff"
+        ),
+    ),
+    (
         Pose2D(stamp=1.0, x=1.5, y=-2.0, yaw=0.25),
         {"t": "insetnav/Pose2D", "v": 1, "stamp": 1.0, "frame_id": "world", "x": 1.5,
          "y": -2.0, "yaw": 0.25},
@@ -221,7 +240,7 @@ IDS = [type(msg).__name__ for msg, _, _ in CASES]
 
 
 def test_every_message_type_has_a_golden_case() -> None:
-    assert sorted(IDS) == sorted(cls.__name__ for cls in MESSAGE_TYPES)
+    assert sorted(set(IDS)) == sorted(cls.__name__ for cls in MESSAGE_TYPES)
 
 
 @pytest.mark.parametrize(("msg", "wire", "hexed"), CASES, ids=IDS)

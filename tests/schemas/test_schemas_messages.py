@@ -58,9 +58,18 @@ def test_span_limit_and_order() -> None:
 def test_range_limits() -> None:
     fields = make_scan(4, 0.0, 0.1).model_dump()
     for changes in ({"range_max": 0.16}, {"range_min": -0.1}, {"scan_time": -1.0},
-                    {"angle_min": math.nan, "angle_max": math.nan}):
+                    {"angle_min": math.nan, "angle_max": math.nan},
+                    {"time_increment": math.nan}, {"time_increment": math.inf},
+                    {"time_increment": -math.inf}):
         with pytest.raises(ValidationError):
             LaserScan(**{**fields, **changes})
+
+
+def test_time_increment_is_signed() -> None:
+    """Negative: beam times against the beam order (a clockwise spin), a valid scan."""
+    fields = make_scan(4, 0.0, 0.1).model_dump()
+    for ti in (-0.0005, 0.0, 0.0005):
+        assert LaserScan(**{**fields, "time_increment": ti}).time_increment == ti
 
 
 def test_arrays_are_read_only_copies_of_mutable_input() -> None:

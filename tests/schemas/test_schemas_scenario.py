@@ -86,6 +86,10 @@ def test_base_mapping_is_valid_and_round_trips() -> None:
     assert s.robots[0].resolved(s.robot_defaults).v_max == 0.22
     assert Scenario.model_validate(s.model_dump()) == s
     assert s.humans[0].initial_pose() == (-2.5, 1.0, 0.0)
+    assert s.sensor.spin == "ccw"  # the default: beams measured in their list order
+    data = copy.deepcopy(BASE)
+    data["sensor"]["spin"] = "cw"
+    assert scenario_from_mapping(data).sensor.spin == "cw"
 
 
 UNKNOWN_KEYS = [
@@ -126,6 +130,7 @@ BAD_VALUES = [
     (("sensor", "beams"), "360", "[sensor].beams:"),
     (("sensor", "beams"), 4, "[sensor].beams:"),
     (("sensor", "dropout"), 1.5, "[sensor].dropout:"),
+    (("sensor", "spin"), "left", "[sensor].spin:"),
     (("world", "walls"), "yes", "[world].walls:"),
     (("world", "obstacles", 0, "r"), 0.0, "[world].obstacles[0].r:"),
     (("world", "obstacles", 0, "kind"), "square", "[world].obstacles[0]:"),

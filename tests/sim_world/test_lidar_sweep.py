@@ -1,7 +1,9 @@
 """The rotating LiDAR (sim_world/lidar/sweep.py) against brute force, beam by beam in time.
 
-Oracle: beam b of a scan stamped t is measured at ``t - (B - 1 - b) * time_increment``; the
-test works out every body's pose at that instant on its own (analytic motion, or its own
+Oracle: beam b of a scan stamped t is measured at ``t - (B - 1 - b) * time_increment`` (a
+LiDAR spinning counter-clockwise, with its beam list) or at ``t - b * |time_increment|``
+(clockwise, against it: ``time_increment < 0``); the test works out every body's pose at
+that instant on its own (analytic motion, or its own
 interpolation of recorded world states) and casts that one beam alone with
 ``cast_scans_dense``. With nothing moving the rotating scan must equal the instant one bit for
 bit, and ``rotating = false`` must be today's instant ``cast_scans``.
@@ -49,6 +51,13 @@ def _one_beam(pose: np.ndarray, angle: float, discs: np.ndarray, own: int, smap:
     out = cast_scans_dense(np.array([[pose[0], pose[1], yaw]]), spec, discs, np.array([own]),
                            smap, None)
     return float(out[0, 0])
+
+
+def _beam_time(stamp: float, b: int, spec: LidarSpec) -> float:
+    """When beam b of a scan stamped ``stamp`` was measured, from the spin and the sweep
+    time alone: the beams are listed counter-clockwise and measured in the spin's order."""
+    step = spec.sweep_time / spec.beams
+    return stamp - (b if spec.spin == "cw" else spec.beams - 1 - b) * step
 
 
 def _close(got: float, ref: float) -> bool:
@@ -100,6 +109,11 @@ def test_rotating_false_in_a_scenario_is_the_instant_lidar():
     rotating = lidar_spec(base)
     assert rotating.sweep_time == pytest.approx(1.0 / base.sensor.rate_hz)
     assert rotating.time_increment == pytest.approx(1.0 / (base.sensor.rate_hz * 360))
+    assert base.sensor.spin == "ccw" and rotating.spin == "ccw"  # the default, as before
+    clockwise = lidar_spec(base.model_copy(update={"sensor": base.sensor.model_copy(
+        update={"spin": "cw"})}))
+    assert clockwise.time_increment == -1.0 / (base.sensor.rate_hz * 360)
+    assert clockwise.sweep_time == rotating.sweep_time
     rng = np.random.default_rng(11)
     world = world_from_scenario(instant, rng)
     for rid in world.ids:
@@ -169,13 +183,14 @@ def _linear_world(rng: np.random.Generator):
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1))
-def test_every_beam_sees_everything_where_it_was_at_the_beam_time(seed: int):
+@given(seed=st.integers(0, 2**32 - 1), spin=st.sampled_from(["ccw", "cw"]))
+def test_every_beam_sees_everything_where_it_was_at_the_beam_time(seed: int, spin: str):
     rng = np.random.default_rng(seed)
     x0, vel, radii, smap = _linear_world(rng)
     beams = int(rng.choice([8, 36, 45, 90]))
     fov = float(rng.choice([2 * math.pi, 3.0]))
-    spec = LidarSpec(beams=beams, range_min=0.0, range_max=4.0, fov=fov, sweep_time=0.2)
+    spec = LidarSpec(beams=beams, range_min=0.0, range_max=4.0, fov=fov, sweep_time=0.2,
+                     spin=spin)
     steps = int(rng.integers(3, 30))  # sometimes the sweep starts before the history
     history = PoseHistory(23)
     for pose in x0:
@@ -187,21 +202,22 @@ def test_every_beam_sees_everything_where_it_was_at_the_beam_time(seed: int):
     oldest = max(steps - 22, 0) * DT  # beams before the history see its oldest state
     for r in range(n_scan):
         for b, angle in enumerate(spec.angles()):
-            t = max(steps * DT - (beams - 1 - b) * spec.time_increment, oldest)
+            t = max(_beam_time(steps * DT, b, spec), oldest)
             poses = x0 + vel * t
             discs = np.column_stack([poses[:, :2], radii])
             ref = _one_beam(poses[r], float(angle), discs, r, smap, spec.range_max)
             assert _close(float(got[r, b]), ref), (r, b, float(got[r, b]), ref)
 
 
-def test_a_crossing_person_and_a_turning_robot_seen_beam_by_beam():
+@pytest.mark.parametrize("spin", ["ccw", "cw"])
+def test_a_crossing_person_and_a_turning_robot_seen_beam_by_beam(spin: str):
     """A robot spins at w_max while a person walks across in front at 1.2 m/s: each beam sees
     the person where they were at its own instant (oracle: analytic motion, one beam at a
-    time), which the scan cast at the stamp gets wrong by up to 0.24 m."""
+    time), which the scan cast at the stamp gets wrong by up to 0.24 m; for either spin."""
     smap = make_static_map((-5, -5, 5, 5), True, [], [])
     bodies = [BodySpec("r", "robot", 0.105, (0.0, 0.0, 0.5), 0.22, 2.84),
               BodySpec("p", "human", 0.2, (1.5, -1.0, math.pi / 2), 1.5, 12.0)]
-    spec = LidarSpec(360, 0.16, 8.0, sweep_time=0.2)
+    spec = LidarSpec(360, 0.16, 8.0, sweep_time=0.2, spin=spin)
     world = World(smap, bodies, spec, 100.0, 5.0, 10.0, np.random.default_rng(0))
     world.set_command("r", 0.0, 2.84)
     world.set_command("p", 1.2, 0.0)
@@ -214,7 +230,7 @@ def test_a_crossing_person_and_a_turning_robot_seen_beam_by_beam():
                          np.array([0]), smap, None)[0]
     wrong = 0
     for b, angle in enumerate(spec.angles()):
-        t = stamp - (spec.beams - 1 - b) * spec.time_increment
+        t = _beam_time(stamp, b, spec)
         robot = np.array([0.0, 0.0, 0.5 + 2.84 * t])
         person = np.array([1.5, -1.0 + 1.2 * t])
         discs = np.array([[0.0, 0.0, 0.105], [person[0], person[1], 0.2]])
@@ -267,6 +283,9 @@ def test_bad_history_and_sweep_inputs_are_refused():
         PoseHistory(1)
     with pytest.raises(WorldConfigError):
         LidarSpec(10, 0.0, 5.0, sweep_time=-0.1)
+    with pytest.raises(WorldConfigError):
+        LidarSpec(10, 0.0, 5.0, sweep_time=0.1, spin="left")  # type: ignore[arg-type]
+    assert math.copysign(1.0, LidarSpec(10, 0.0, 5.0, spin="cw").time_increment) == 1.0
     history = PoseHistory(5)
     history.add_body(np.zeros(3))
     with pytest.raises(SimError):
