@@ -33,7 +33,7 @@ STORES = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
 
 def ros_scan(distro: str, ranges, angle_min=0.0, inc=None, stamp=(1700000000, 250_000_000),
              range_min=0.0, range_max=100.0, time_increment=0.0005) -> bytes:
-    """A LaserScan as the ld08 driver publishes it, serialised by rosbags."""
+    """A LaserScan with the ld08 driver's range limits, serialised by rosbags."""
     ts = get_typestore(STORES[distro])
     T = ts.types
     ranges = np.asarray(ranges, dtype=np.float32)
