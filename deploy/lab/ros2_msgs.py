@@ -60,7 +60,7 @@ SCAN_TIMINGS: Final = ("rep", "ld08", "instant")
 #: point to a counter-clockwise angle of 360 deg - raw + atan((0.11923 d - 20.14) / (d + 5.9))
 #: (d mm, its optical offset); for any range beyond 1.5 m that shift is 6.2-6.8 deg, its limit
 #: atan(0.11923). Starting the list there leaves only nearer returns just below the seam
-#: (1.2 deg wide at 1 m, 3.9 deg at 0.3 m) with a beam time one turn off.
+#: (1.2 deg wide at 1 m, 3.9 deg at 0.3 m) with a beam time one turn off: those are dropped.
 LD08_SEAM_RAD: Final = math.atan(0.11923)
 SCAN_TYPE: Final = "sensor_msgs/msg/LaserScan"
 TWIST_TYPE: Final = "geometry_msgs/msg/Twist"
@@ -138,7 +138,8 @@ def _ld08_seam_start(ranges: np.ndarray, angle_min: float,
                      angle_increment: float) -> tuple[np.ndarray, float]:
     """A counter-clockwise LDS-02 turn (ranges (n,), angles rad) started at the driver's
     seam: the first beam at or past :data:`LD08_SEAM_RAD` (modulo one turn) comes first, the
-    ones below it go to the end, their angles a turn on.
+    ones below it go to the end, their angles a turn on; those of them that were sampled
+    last in the turn (near returns at or above their range's shift) are dropped (NaN).
 
     The driver's bins run from its smallest angle up to its largest and so usually stop one
     bin short of the turn: the turn is first completed with invalid (NaN) beams, so that the
@@ -149,8 +150,20 @@ def _ld08_seam_start(ranges: np.ndarray, angle_min: float,
     if not n <= turn <= min(n + 2, MAX_BEAMS):
         return ranges, angle_min
     full = np.concatenate([ranges, np.full(turn - n, np.nan)])
-    past = np.mod(angle_min + angle_increment * np.arange(turn) - LD08_SEAM_RAD, _TWO_PI)
+    angles = np.mod(angle_min + angle_increment * np.arange(turn), _TWO_PI)
+    past = np.mod(angles - LD08_SEAM_RAD, _TWO_PI)
     first = int(np.argmin(past))
+    # Below the seam, a return nearer than ~3 m at or above its own shift was sampled last
+    # in the turn (raw angle just under 360 deg) but would be timed as the oldest: one turn
+    # (0.2 s) off, up to 0.57 rad of a w_max turn. It is dropped (NaN) instead: a missing
+    # beam between neighbours 1 deg apart, rather than a point in the wrong place and none
+    # in the right one. A bin holds a point up to one bin above its angle, hence the + inc.
+    with np.errstate(invalid="ignore"):
+        d_mm = 1000.0 * full
+        shift = np.arctan((0.11923 * d_mm - 20.14) / (d_mm + 5.9))
+        newest = ((angles < LD08_SEAM_RAD) & np.isfinite(full) & (full > 0.0)
+                  & (angles + angle_increment > shift))
+    full = np.where(newest, np.nan, full)
     return np.roll(full, -first), angle_min + first * angle_increment
 
 

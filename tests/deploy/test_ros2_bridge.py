@@ -291,15 +291,18 @@ def test_ld08_timing_gives_every_beam_of_a_driver_turn_its_sample_time(range_m: 
     assert np.count_nonzero(seen) >= 0.75 * n  # the driver leaves some bins empty (NaN)
     # the driver's shift at this range puts its turn's seam this far below ours
     seam_gap = math.radians(6.8 - _lds_shift_deg(1000.0 * range_m))
-    # beams in that gap were measured first in the turn, not last: one turn off, and only
-    # there (none from 3 m on: the shift is within a bin of its limit)
-    late = seen & (err > 0.1)
-    assert np.all(np.abs(err[late] - 0.2) <= 0.01)
-    assert np.count_nonzero(late) <= math.ceil(seam_gap / inc)
+    # beams in that gap were measured last in the turn, not first: they would be one turn
+    # off, so they are dropped (NaN), and only there (none from 3 m on: the shift is within
+    # a bin of its limit)
+    kept = np.isfinite(scan.ranges)
+    assert not (seen & kept & (err > 0.1)).any()
+    dropped = ~kept & seen
+    assert np.count_nonzero(dropped) <= math.ceil(seam_gap / inc) + 1
+    assert np.all(np.mod(scan.angles()[dropped], 2 * math.pi) < math.radians(6.8))
     # every other beam within a sample (0.43 ms) plus the gap's time of when it was measured
     # (2.2 ms at 0.3 m); read as one instant (timing "instant") they are up to 0.2 s off
     tolerance = (seam_gap / inc + 1.01) / LDS_RATE_HZ
-    assert err[seen & ~late].max() <= tolerance
+    assert err[seen & kept].max() <= tolerance
     instant = make_scan_decoder("humble", LIMITS, Mount(0.0, 0.0, 0.0), timing="instant")(raw)
     assert np.nanmax(np.abs(instant.stamp - times)) >= 0.19
 
@@ -351,7 +354,7 @@ def test_ld08_timing_de_skews_a_wall_the_driver_saw_while_turning():
     world_x = oracle[:, 0] * math.cos(heading) - oracle[:, 1] * math.sin(heading)
     assert np.abs(world_x - 1.0).max() <= 0.05  # the oracle sees the wall (bins and all)
     deskewed = points(scan, beam_time_offsets(n, scan.time_increment))[hit]
-    assert np.sort(np.hypot(*(deskewed - oracle).T))[-3] <= 0.01  # all but at most 2 beams
+    assert np.hypot(*(deskewed - oracle).T).max() <= 0.01  # the seam's late beams dropped
     # timing "instant": every beam at the header stamp, so nothing is de-skewed
     as_instant = points(scan, np.zeros(n))[hit]
     assert np.hypot(*(as_instant - oracle).T).max() > 0.1
