@@ -71,6 +71,9 @@ class BridgeSettings:
     hold_rate_hz: float = 10.0
     v_max: float = 0.22  #: m/s, TurtleBot3 Burger
     w_max: float = 2.84  #: rad/s
+    #: m/s^2: the deceleration the drive achieves (the agent's a_max): a command's stop_by is
+    #: enforced by sending zero |v| / a_max before it
+    a_max: float = 2.5
     #: how the driver stamps a scan (deploy/lab/ros2_msgs.py), so that the agent de-skews
     #: every beam with the pose at its own time: "ld08" for the TurtleBot3's LDS-02 driver
     #: (it stamps on publish, just after the newest beam, and lists the beams against the
@@ -81,8 +84,8 @@ class BridgeSettings:
 
     def __post_init__(self) -> None:
         validate_id(self.robot_id)
-        if not (0 < self.v_max < 100 and 0 < self.w_max < 1000):
-            raise Ros2BridgeError("--v-max and --w-max must be > 0")
+        if not (0 < self.v_max < 100 and 0 < self.w_max < 1000 and 0 < self.a_max < 1000):
+            raise Ros2BridgeError("--v-max, --w-max and --a-max must be > 0")
         if self.key_format not in ("bridge", "rmw_zenoh"):
             raise Ros2BridgeError(f"--keys {self.key_format!r}: bridge or rmw_zenoh")
         parts = [p for p in self.ros_namespace.split("/") if p]
@@ -110,15 +113,22 @@ def ros_keys(settings: BridgeSettings) -> tuple[str, str]:
 class CommandGate:
     """Decides what goes to the motors (pure: times are passed in, monotonic s).
 
-    ``update`` takes e-stops and commands; ``due(now)`` returns ``(v, omega, stamp)`` to
-    send now or None. A fresh command is forwarded once; while stopped (e-stop engaged,
-    no command yet, or the last one older than the timeout) a zero goes out at once and
-    then every ``1 / hold_rate`` s.
+    ``update`` takes e-stops and commands; ``due(now, clock_stamp)`` returns ``(v, omega,
+    stamp)`` to send now or None. A fresh command is forwarded once; while stopped (e-stop
+    engaged, no command yet, the last one older than the timeout, or its certificate
+    ending) a zero goes out at once and then every ``1 / hold_rate`` s.
+
+    A command's ``stop_by`` is on the scans' clock, which on the robot is the clock
+    ``clock_stamp`` is read from (the LiDAR driver's stamps are the Pi's system time): from
+    ``stop_by - |v| / a_max - lead_s`` on, the robot is sent zero, so a drive braking at
+    ``a_max`` stands by ``stop_by`` however late the command came, or if no other follows
+    (``lead_s``: the bridge loop's tick, the longest it takes to notice).
     """
 
     def __init__(self, cmd_timeout_s: float, hold_rate_hz: float, v_max: float = 0.22,
-                 w_max: float = 2.84) -> None:
+                 w_max: float = 2.84, a_max: float = 2.5, lead_s: float = 0.0) -> None:
         self._v_max, self._w_max = v_max, w_max
+        self._a_max, self._lead = a_max, lead_s
         self._timeout = cmd_timeout_s
         self._hold = 1.0 / hold_rate_hz
         self._engaged: dict[str, bool] = {}
@@ -146,12 +156,13 @@ class CommandGate:
         v = min(max(msg.v, -self._v_max), self._v_max)
         omega = min(max(msg.omega, -self._w_max), self._w_max)
         self._cmd = Twist2D(stamp=msg.stamp, v=v, omega=omega, answers_stamp=msg.answers_stamp,
-                            plan_stamp=msg.plan_stamp)
+                            plan_stamp=msg.plan_stamp, stop_by=msg.stop_by)
         self._cmd_at, self._pending = now, True
         return True
 
     def due(self, now: float, clock_stamp: float) -> tuple[float, float, float] | None:
-        fresh = self._cmd is not None and now - self._cmd_at <= self._timeout
+        fresh = (self._cmd is not None and now - self._cmd_at <= self._timeout
+                 and not self._certificate_ends(self._cmd, clock_stamp))
         if fresh and not self.estopped:
             if self._pending and self._cmd is not None:
                 self._pending = False
@@ -163,6 +174,12 @@ class CommandGate:
             self._last_zero = now
             return 0.0, 0.0, clock_stamp
         return None
+
+    def _certificate_ends(self, cmd: Twist2D, clock_stamp: float) -> bool:
+        """True once the robot must brake to stand by the command's ``stop_by``."""
+        if cmd.stop_by is None:
+            return False
+        return clock_stamp >= cmd.stop_by - abs(cmd.v) / self._a_max - self._lead
 
 
 class _NewestBytes:
@@ -230,14 +247,14 @@ def _loop(settings: BridgeSettings, inbox: Inbox, raw_scan: _NewestBytes,
           decode: Callable[[bytes], LaserScan], encode: Callable[[float, float, float], bytes],
           scan_pub: TypedPublisher[LaserScan], ros_pub: zenoh.Publisher,
           stop: threading.Event, wall_clock: Callable[[], float]) -> None:
+    tick = min(0.05, 0.5 / settings.hold_rate_hz)
     gate = CommandGate(settings.cmd_timeout_s, settings.hold_rate_hz, settings.v_max,
-                       settings.w_max)
+                       settings.w_max, settings.a_max, lead_s=tick)
     rejected: Counter[str] = Counter()
     warn = RateLimitedLog(_log)
     rmw = settings.key_format == "rmw_zenoh"
     gid = bytes(16)
     seq = 0
-    tick = min(0.05, 0.5 / settings.hold_rate_hz)
     while not stop.is_set():
         inbox.wait(tick)
         now = time.monotonic()
@@ -274,7 +291,7 @@ def _settings(args: argparse.Namespace) -> BridgeSettings:
         distro=args.distro, stamped=args.stamped, domain=args.domain,
         limits=SensorLimits(args.range_min, args.range_max), mount=Mount(*args.mount),
         cmd_timeout_s=args.cmd_timeout, hold_rate_hz=args.hold_rate, v_max=args.v_max,
-        w_max=args.w_max, scan_timing=args.scan_timing)
+        w_max=args.w_max, a_max=args.a_max, scan_timing=args.scan_timing)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -303,6 +320,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="speed limit sent to the motors (m/s; TB3 Burger default)")
     parser.add_argument("--w-max", type=float, default=2.84,
                         help="turn-rate limit sent to the motors (rad/s)")
+    parser.add_argument("--a-max", type=float, default=2.5,
+                        help="deceleration the drive achieves (m/s^2): a command's "
+                        "certificate end (stop_by) is met by a zero sent |v|/a-max before it")
     parser.add_argument("--cmd-timeout", type=float, default=0.5,
                         help="stop the robot when the last command is older (s)")
     parser.add_argument("--hold-rate", type=float, default=10.0,

@@ -472,6 +472,27 @@ def test_gate_forwards_fresh_commands_once_and_zeros_when_stale():
     assert gate.due(0.63, 100.63) == (0.0, 0.0, 100.63)   # stale: zero at once
 
 
+def test_gate_stops_the_robot_by_the_commands_certificate_end():
+    """stop_by on the scans' clock (clock_stamp): zero from stop_by - |v|/a_max - lead on,
+    although the command is still fresh by the timeout; a command without stop_by (the
+    same, otherwise) drives on; a newer plan's command moves the robot again."""
+    gate = CommandGate(cmd_timeout_s=0.5, hold_rate_hz=10.0, a_max=2.5, lead_s=0.05)
+    late = Twist2D(stamp=5.0, v=0.2, omega=0.1, stop_by=100.388)
+    gate.command(late, now=0.0)
+    brake_at = 100.388 - 0.2 / 2.5 - 0.05  # 100.258
+    assert gate.due(0.0, 100.2) == (0.2, 0.1, 5.0)
+    assert gate.due(0.05, brake_at - 1e-6) is None          # forwarded once, still certified
+    assert gate.due(0.06, brake_at + 1e-6) == (0.0, 0.0, brake_at + 1e-6)  # zero at once
+    assert gate.due(0.11, brake_at + 0.05) is None          # then at the hold rate
+    assert gate.due(0.17, brake_at + 0.11) == (0.0, 0.0, brake_at + 0.11)
+    gate.command(Twist2D(stamp=5.2, v=0.2, omega=0.1, stop_by=100.6), now=0.2)
+    assert gate.due(0.2, 100.4) == (0.2, 0.1, 5.2)
+    plain = CommandGate(cmd_timeout_s=0.5, hold_rate_hz=10.0, a_max=2.5, lead_s=0.05)
+    plain.command(Twist2D(stamp=5.0, v=0.2, omega=0.1), now=0.0)
+    assert plain.due(0.0, 100.2) == (0.2, 0.1, 5.0)
+    assert plain.due(0.06, brake_at + 1e-6) is None         # no deadline: the timeout only
+
+
 def test_gate_sends_zero_while_estopped_whatever_the_agent_says():
     gate = CommandGate(cmd_timeout_s=0.5, hold_rate_hz=10.0)
     gate.command(cmd(0.2), now=0.0)
