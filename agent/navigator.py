@@ -8,8 +8,10 @@ robot turned a little between the scan stamp and the plan.
 
 With a static map (``params.route``, :mod:`agent.route`) the planner's goal is the route's
 point (the farthest point of the global route in sight, the real goal once it is in
-sight); "arrived" and the latch onto the goal still use the real goal. The route only
-chooses the goal: the invariant set still decides every waypoint.
+sight); "arrived" and the latch onto the goal still use the real goal. Without a map the
+route runs over what the robot's own scans have shown to be static
+(:mod:`agent.route.observed`, ``route.observe``). The route only chooses the goal: the
+invariant set still decides every waypoint.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from agent.lookahead import movers_in_scan_frame
 from agent.params import NavigatorParams
 from agent.planner import Planner, PlanResult, validate_goal
 from agent.route.known import make_map_points, make_on_map
-from agent.route.plan import make_route
+from agent.route.observed import ObservedRoute, make_observed_route
+from agent.route.plan import Route, make_route
 from agent.scan import MeasurementSet, ScanInput, measurement_points
 
 __all__ = ["Navigator", "goal_reached", "sense", "validate_pose"]
@@ -74,7 +77,12 @@ class Navigator:
     def __init__(self, params: NavigatorParams) -> None:
         self._p = params
         self._planner = Planner(params)
-        self._route = make_route(params.route, params.r_inflated)  # None: no map
+        # the map's route; without a map, the route over the scans (None: neither)
+        self._observed = (None if params.route.has_map else make_observed_route(
+            params.route, params.r_inflated, params.range_min, params.range_max))
+        self._route: Route | ObservedRoute | None = (
+            self._observed if self._observed is not None
+            else make_route(params.route, params.r_inflated))
         self._on_map = make_on_map(params.route)  # returns on the map's walls: None, no map
         self._map_points = make_map_points(params.route)  # the map as obstacles: None, none
         self._target: np.ndarray | None = None  # what the planner aimed at last (world)
@@ -148,6 +156,8 @@ class Navigator:
         if self._goal is None:
             return None
         target, is_goal, to_go = self._goal, True, None
+        if self._observed is not None:
+            self._observed.observe(scan, pose, stamp)
         if self._route is not None:
             step = self._route.update(pose[:2])
             if step.changed:

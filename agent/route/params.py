@@ -5,13 +5,24 @@ from __future__ import annotations
 import math
 from typing import Annotated
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    field_validator,
+)
 from pydantic_core import PydanticCustomError
 
 from agent.errors import InvalidParamsError
 from agent.route.grid import load_map_file
 
-__all__ = ["RouteParams"]
+__all__ = ["OBSERVE_MAX_CELLS", "RouteParams"]
+
+#: cells of the observed window at most (memory and the distance field's cost: 4 MB of
+#: evidence, about 0.3 s per field on one core)
+OBSERVE_MAX_CELLS = 1_000_000
 
 
 def _numbers(n: int, what: str) -> BeforeValidator:
@@ -52,6 +63,16 @@ class RouteParams(BaseModel):
     ``map_obstacles``: the map's segments and circles join every scan as static obstacles
     of the planner (agent/route/known.py), so that a wall the LiDAR misses (seen edge-on)
     still bounds the waypoint; turn it off for a map known to be wrong.
+
+    Without a map (no segments, circles or map file) and with ``observe`` on, the route
+    runs over what the robot's own scans showed to be static (agent/route/observed.py): a
+    square window ``observe_window_m`` wide of ``observe_resolution_m`` cells. A scan adds
+    ``observe_hit_gain`` to the evidence of every cell holding a static return and takes 1
+    from every cell it sees through (no return there, a return beyond it), within
+    ``[0, observe_evidence_max]``; a cell with evidence is occupied. Beams with no return
+    see through up to ``observe_clear_range_m`` (None: ``range_max``). The route takes a
+    changed grid at most every ``observe_replan_period_s``. With a map these keys do
+    nothing.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -66,6 +87,13 @@ class RouteParams(BaseModel):
     advance_m: float = Field(0.5, gt=0.0, allow_inf_nan=False)
     allow_unknown: bool = False
     map_obstacles: bool = True
+    observe: bool = True
+    observe_resolution_m: float = Field(0.05, gt=0.0, le=1.0, allow_inf_nan=False)
+    observe_window_m: float = Field(12.0, gt=0.0, allow_inf_nan=False)
+    observe_hit_gain: int = Field(2, ge=1, le=100)
+    observe_evidence_max: int = Field(6, ge=1, le=100)
+    observe_clear_range_m: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    observe_replan_period_s: float = Field(1.0, gt=0.0, allow_inf_nan=False)
 
     @field_validator("segments")
     @classmethod
@@ -95,7 +123,29 @@ class RouteParams(BaseModel):
                 raise ValueError(str(err)) from None
         return value
 
+    @field_validator("observe_window_m")
+    @classmethod
+    def _window_bounded(cls, value: float, info: ValidationInfo) -> float:
+        resolution = info.data.get("observe_resolution_m")
+        if resolution is not None and (value / resolution) ** 2 > OBSERVE_MAX_CELLS:
+            raise ValueError(f"a window {value} m wide of {resolution} m cells has more than "
+                             f"{OBSERVE_MAX_CELLS} cells")
+        return value
+
+    @field_validator("observe_evidence_max")
+    @classmethod
+    def _evidence_holds_a_hit(cls, value: int, info: ValidationInfo) -> int:
+        gain = info.data.get("observe_hit_gain")
+        if gain is not None and value < gain:
+            raise ValueError(f"{value} is below observe_hit_gain ({gain})")
+        return value
+
     @property
     def has_map(self) -> bool:
         """True when there is anything to plan around."""
         return bool(self.segments or self.circles or self.map_file)
+
+    @property
+    def observes(self) -> bool:
+        """True when the route runs over what the scans show (no map, route and observe on)."""
+        return self.enabled and self.observe and not self.has_map

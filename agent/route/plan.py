@@ -156,19 +156,27 @@ class _Held:
 
 
 class Route:
-    """One robot's route over a fixed grid: the field of the current goal and the held
-    route goal. ``advance_m``: see :class:`agent.route.params.RouteParams`."""
+    """One robot's route over a grid: the field of the current goal and the held route
+    goal. ``advance_m``: see :class:`agent.route.params.RouteParams`. A map's grid is fixed;
+    a grid drawn from the robot's own scans (agent/route/observed.py) is replaced with
+    :meth:`set_grid`."""
 
     def __init__(self, grid: OccupancyGrid, advance_m: float) -> None:
-        self._grid = grid
         self._advance = advance_m
+        self._goal: np.ndarray | None = None
+        self._held: _Held | None = None
+        self.set_grid(grid)
+
+    def set_grid(self, grid: OccupancyGrid) -> None:
+        """Route over ``grid`` from now on (same goal): the field is computed anew at the
+        next :meth:`update`, and the held route point is costed on it there; it stays held
+        by the usual rule while it is reachable and in sight, else it is handed over."""
+        self._grid = grid
         self._free = ~grid.occupied
         self._graph = free_graph(self._free, grid.resolution)
-        self._goal: np.ndarray | None = None
-        self._dist: np.ndarray | None = None  # None: not computed yet for this goal
+        self._dist: np.ndarray | None = None  # None: not computed yet for this grid and goal
         self._pred: np.ndarray | None = None
         self._routable = False
-        self._held: _Held | None = None
 
     @property
     def grid(self) -> OccupancyGrid:
@@ -191,6 +199,18 @@ class Route:
         self._dist, self._pred = distance_field(self._graph, source[0] * self._free.shape[1]
                                                 + source[1])
 
+    def _recost_held(self) -> None:
+        """The held route point's length to go on the field just computed (+inf: off the
+        grid or cut off, so it is handed over). A new goal holds nothing; a new grid keeps
+        the point."""
+        held = self._held
+        if held is None or held.is_goal or self._dist is None:
+            return
+        cell = self._grid.cell_of(held.point)
+        cost = math.inf if cell is None else float(self._dist[cell[0] * self._free.shape[1]
+                                                              + cell[1]])
+        self._held = _Held(held.point, cost, False)
+
     def update(self, position: np.ndarray) -> RouteTarget:
         """The planner's goal for a robot at position (2,) m world frame."""
         goal = self._goal
@@ -198,6 +218,7 @@ class Route:
             raise InvalidGoalError("the route has no goal: call set_goal first")
         if self._dist is None:
             self._field(goal)
+            self._recost_held()
         position = np.asarray(position, dtype=np.float64)
         chosen = self._choose(goal, position)
         held = self._held

@@ -371,7 +371,9 @@ OBSTACLES = [(0.0, 0.1, 0.3), (1.2, -0.6, 0.25)]
 
 
 @pytest.mark.parametrize("route", [
-    RouteParams(),  # no map
+    # no map, and not routing over the scans (with it, the circle on the straight line
+    # would be routed round: tests/agent/test_route_observed.py)
+    RouteParams(observe=False),
     RouteParams(enabled=False, segments=ROOM + U_TRAP),  # switched off
     # a convex room: the goal is always in sight on the map (its walls as obstacles off:
     # they would only add to what the scan shows)
