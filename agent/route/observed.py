@@ -141,11 +141,11 @@ class ObservedGrid:
 
     A scan adds ``hit_gain`` to every cell holding a static return and takes 1 from every
     cell it sees through (:func:`beam_cells`), clipped to ``[0, evidence_max]``; a cell
-    with evidence > 0 is occupied. So a wall is one scan away, and a cell once full of
-    evidence is cleared after ``evidence_max`` scans that see through it and hit it not
-    (``hit_gain`` for a cell hit once): a misread blob does not stay a wall, and a wall
-    cell that a grazing beam crosses now and then stays one while it is hit at least once
-    every ``hit_gain + 1`` scans."""
+    with evidence > 0 is occupied. So a wall is one scan away, and a cell full of evidence
+    is cleared after ``evidence_max`` scans that see through it without a hit (``hit_gain``
+    for a cell hit once): a misread blob does not stay a wall, while a wall cell that
+    grazing beams cross in most scans stays one as long as it is hit once in every
+    ``hit_gain`` scans."""
 
     def __init__(self, origin: tuple[float, float], cells: int, resolution: float,
                  hit_gain: int, evidence_max: int) -> None:

@@ -90,8 +90,8 @@ class RouteParams(BaseModel):
     observe: bool = True
     observe_resolution_m: float = Field(0.05, gt=0.0, le=1.0, allow_inf_nan=False)
     observe_window_m: float = Field(12.0, gt=0.0, allow_inf_nan=False)
-    observe_hit_gain: int = Field(2, ge=1, le=100)
-    observe_evidence_max: int = Field(6, ge=1, le=100)
+    observe_hit_gain: int = Field(10, ge=1, le=1000)
+    observe_evidence_max: int = Field(20, ge=1, le=1000)
     observe_clear_range_m: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     observe_replan_period_s: float = Field(1.0, gt=0.0, allow_inf_nan=False)
 
