@@ -78,8 +78,8 @@ class Navigator:
         self._p = params
         self._planner = Planner(params)
         # the map's route; without a map, the route over the scans (None: neither)
-        self._observed = (None if params.route.has_map else make_observed_route(
-            params.route, params.r_inflated, params.range_min, params.range_max))
+        self._observed = make_observed_route(params.route, params.r_inflated,
+                                             params.range_min, params.range_max)
         self._route: Route | ObservedRoute | None = (
             self._observed if self._observed is not None
             else make_route(params.route, params.r_inflated))

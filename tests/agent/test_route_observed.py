@@ -4,6 +4,7 @@ open room, the U-trap, and that a map leaves it out."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 
@@ -13,16 +14,32 @@ import tomli_w
 from agent_test_helpers import ray_cast
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_route import ROOM, U_GOAL, U_START, U_TRAP, _drive, _u_route
+from test_route import (
+    ROOM,
+    U_GOAL,
+    U_START,
+    U_TRAP,
+    _brute_dijkstra,
+    _drive,
+    _u_route,
+    u_trap_scenario,
+)
 
 from agent.errors import InvalidParamsError
 from agent.navigator import Navigator
 from agent.params import NavigatorParams, params_from_mapping
 from agent.route.grid import OccupancyGrid
-from agent.route.observed import ObservedGrid, ObservedRoute, make_observed_route, window_origin
+from agent.route.observed import (
+    ObservedGrid,
+    ObservedRoute,
+    beam_cells,
+    make_observed_route,
+    window_origin,
+)
 from agent.route.params import RouteParams
 from agent.scan import ScanInput
 from deploy.run.launcher import agent_params, scenario_path
+from deploy.run.offline import run_offline
 from schemas.scenario import load_scenario
 
 if sys.version_info >= (3, 11):
@@ -137,25 +154,21 @@ def test_grid_update_matches_brute_force(scans, gain, extra) -> None:
     assert ambiguous.mean() < 0.5  # the comparison covers most of the grid
 
 
-def test_grid_update_handles_beams_through_vertices_and_along_lines() -> None:
-    """Exact cases the random test leaves to "either": a beam through grid vertices goes
-    from diagonal cell to diagonal cell; a beam that ends on a grid line ends in the cell
-    beyond it (cells are [j, j+1))."""
-    grid = ObservedGrid((0.0, 0.0), 6, 1.0, 1, 1)
-    # from the centre of (0, 0) through the vertices (1, 1), (2, 2) to the centre of (3, 3)
-    grid.update(np.array([0.5, 0.5, 0.0]), np.array([3.0 * math.sqrt(2.0)]),
-                np.array([math.pi / 4]), np.array([True]), 0.0, 10.0, 10.0)
-    assert set(zip(*np.nonzero(grid.occupied), strict=True)) == {(3, 3)}
-    # seen through: cells (0, 0), (1, 1), (2, 2) and nothing beside the diagonal
-    mark = ObservedGrid((0.0, 0.0), 6, 1.0, 1, 1)
-    for i in range(6):
-        for j in range(6):
-            mark.update(np.array([j + 0.5, i + 0.5, 0.0]), np.array([0.0]), np.array([0.0]),
-                        np.array([True]), 0.0, 10.0, 10.0)
-    mark.update(np.array([0.5, 0.5, 0.0]), np.array([2.5]), np.array([0.0]),
-                np.array([True]), 0.0, 10.0, 10.0)  # along row 0, ends at u = 3.0: cell 3
-    free = set(zip(*np.nonzero(~mark.occupied), strict=True))
-    assert free == {(0, 0), (0, 1), (0, 2)}
+@pytest.mark.parametrize(("start", "end", "crossed"), [
+    ((0.5, 0.5), (3.5, 3.5), {(0, 0), (1, 1), (2, 2)}),  # rising through (1, 1), (2, 2)
+    ((0.5, 3.5), (3.5, 0.5), {(3, 0), (2, 1), (1, 2)}),  # u rising, v falling
+    ((3.5, 3.5), (0.5, 0.5), {(3, 3), (2, 2), (1, 1)}),  # both falling
+    ((3.5, 0.5), (0.5, 3.5), {(0, 3), (1, 2), (2, 1)}),  # u falling, v rising
+    ((0.5, 0.5), (3.0, 0.5), {(0, 0), (0, 1), (0, 2)}),  # ends on a grid line: in cell 3
+    ((3.5, 0.5), (1.0, 0.5), {(0, 3), (0, 2)}),  # going back, ends on the line u = 1
+])
+def test_beams_through_grid_vertices_go_diagonal_to_diagonal(start, end, crossed) -> None:
+    """Exact cases the random test leaves to "either": through a vertex a segment goes on
+    into the diagonal cell (the cells beside it are touched at a point only); a segment
+    that ends on a grid line ends in the cell that holds its end ([j, j+1))."""
+    hit, through = beam_cells((5, 5), np.array(start), np.array([end]), np.array([True]))
+    assert set(zip(*np.nonzero(through), strict=True)) == crossed
+    assert set(zip(*np.nonzero(hit), strict=True)) == {(math.floor(end[1]), math.floor(end[0]))}
 
 
 # -- (b) what never becomes a wall --------------------------------------------------------
@@ -338,10 +351,24 @@ def test_u_trap_without_a_map_arrives_by_what_the_scans_show() -> None:
         p = NavigatorParams(route=RouteParams(observe=observe))
         nav = Navigator(p)
         nav.set_goal(np.array(U_GOAL))
-        pose, min_clear, _ = _drive(nav, np.array(U_START), world, [], 15_000)
+        pose, min_clear, _ = _drive(nav, np.array(U_START), world, [], 8_000)
         arrived[observe] = nav.arrived(pose)
         assert min_clear > p.r_body
     assert arrived == {True: True, False: False}
+
+
+def test_u_trap_without_a_map_closed_loop_with_perception() -> None:
+    """The agents' own runtime (deploy/run/offline.py), perception on, the scenario's
+    [agent.route] taking the room's map away: observing, the robot arrives (55 s when
+    measured); not observing, it is still in the cup when the run ends."""
+    scene = u_trap_scenario().model_copy(update={"duration_s": 80.0})
+    reached = {}
+    for observe in (True, False):
+        no_map = {"route": {"segments": [], "circles": [], "observe": observe}}
+        metrics = run_offline(scene.model_copy(update={"agent": no_map})).metrics
+        reached[observe] = metrics["robots"]["r1"]["reached"]
+        assert metrics["n_collisions"] == 0
+    assert reached == {True: True, False: False}
 
 
 # -- a map leaves it out ---------------------------------------------------------------------
@@ -395,6 +422,59 @@ def test_a_new_grid_keeps_the_held_point_while_it_is_valid() -> None:
     assert not occupied[route.grid.cell_of(moved.point)]
 
 
+def test_a_new_grid_costs_the_held_point_anew() -> None:
+    """A wall across the far end of the route (in front of the goal) lengthens it but
+    leaves the held point in sight and reachable: it is kept, and its length to go is the
+    new field's (brute-force Dijkstra over the new grid), not the old one's."""
+    route = _u_route()
+    goal = np.array(U_GOAL)
+    route.set_goal(goal)
+    position = np.array(U_START[:2])
+    first = route.update(position)
+    grid = route.grid
+    occupied = grid.occupied.copy()
+    u, v = grid.to_cells(np.array([[1.3, -1.6], [1.5, 1.6]])).astype(int).T
+    occupied[v[0]:v[1] + 1, u[0]:u[1] + 1] = True
+    route.set_grid(OccupancyGrid(occupied, grid.origin, grid.resolution))
+    again = route.update(position)
+    assert not again.changed and again.point is first.point
+    free = ~occupied
+    source = grid.cell_of(goal)
+    field = _brute_dijkstra(free, source, grid.resolution)
+    held = grid.cell_of(first.point)
+    want = math.dist(position, first.point) + field[held]
+    assert again.to_go_m == pytest.approx(want, abs=1e-9)
+    assert again.to_go_m > first.to_go_m + 0.5  # the detour round the new wall
+
+
+def test_the_route_takes_a_changed_grid_at_most_every_replan_period() -> None:
+    """Scans 0.2 s apart, each with a new box: the route's grid changes at the first scan
+    and then at most once a period; scans that change nothing leave it alone."""
+    observed = _observed(observe_replan_period_s=1.0)
+    observed.set_goal(np.array([2.5, 0.0]))
+    pose = np.array([-2.0, 0.0, 0.0])
+    changes = []
+    last = None
+    for k in range(25):
+        boxes = [(-1.0 + 0.1 * k, 1.2, -0.9 + 0.1 * k, 1.2)] if k < 15 else []
+        scan = _scan(ray_cast(pose[:2], pose[2], _ANGLES, [], ROOM + boxes, 8.0))
+        observed.observe(scan, pose, 0.2 * k)
+        if observed.grid is not last:
+            changes.append(round(0.2 * k, 6))
+            last = observed.grid
+    assert changes[0] == 0.0 and len(changes) >= 3
+    assert all(b - a >= 1.0 - 1e-9 for a, b in itertools.pairwise(changes))
+    # once the boxes' cells are cleared (at most evidence_max scans), the same scan again
+    # and again changes nothing: the grid stays
+    room = _scan(ray_cast(pose[:2], pose[2], _ANGLES, [], ROOM, 8.0))
+    for k in range(25, 50):
+        observed.observe(room, pose, 0.2 * k)
+    settled = observed.grid
+    for k in range(50, 70):
+        observed.observe(room, pose, 0.2 * k)
+        assert observed.grid is settled
+
+
 # -- the window and the parameters ----------------------------------------------------------
 
 @settings(max_examples=200, deadline=None)
@@ -404,14 +484,15 @@ def test_a_new_grid_keeps_the_held_point_while_it_is_valid() -> None:
 def test_window_holds_the_robot_well_inside_and_a_goal_within_half_a_width(
         robot, goal, width, resolution) -> None:
     """The window is placed between robot and goal: the robot at least a quarter width
-    (less a cell) from every edge, and a goal within half a width (per axis) inside."""
+    (less a cell) from every edge, and a goal within three quarters of a width (per axis,
+    less a cell) inside."""
     r, g = np.array(robot), np.array(goal)
     x0, y0 = window_origin(r, g, width, resolution)
     extent = math.ceil(width / resolution) * resolution  # the grid's cells
     for k, lo in ((0, x0), (1, y0)):
         assert r[k] - lo >= 0.25 * width - 1e-9
         assert lo + extent - r[k] >= 0.25 * width - resolution - 1e-9
-        if abs(g[k] - r[k]) <= 0.5 * width:
+        if abs(g[k] - r[k]) <= 0.75 * width - resolution:
             assert lo - 1e-9 <= g[k] <= lo + extent + 1e-9
     assert abs(x0 / resolution - round(x0 / resolution)) < 1e-6
 
