@@ -12,7 +12,7 @@ the goal, so the planner gets the real goal as without a route.
 A return is static structure when it is finite, within ``[range_min, range_max]`` and not
 flagged by perception as moving, unconfirmed or on a tracked body (a person or robot
 standing still is a body, not a wall). Without perception's flags every return is static:
-a body that leaves is cleared as soon as beams pass through where it stood.
+a body that leaves is cleared once enough scans have seen through where it stood.
 """
 
 from __future__ import annotations
