@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from agent.scan import ScanInput
+
 
 def ray_cast(origin: np.ndarray, yaw: float, angles: np.ndarray, circles: list[tuple],
              segments: list[tuple], range_max: float) -> np.ndarray:
@@ -76,3 +78,32 @@ def disc_clearance(q: np.ndarray, rq: np.ndarray, theta: float, d: float) -> flo
     """min over samples of |Q - d u| - (d + r_q): >= 0 means the disc is free."""
     c = d * np.array([np.cos(theta), np.sin(theta)])
     return float(np.min(np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) - (d + rq)))
+
+
+def drive_both_and_compare(reference, candidate, circles: list[tuple], segments: list[tuple],
+                           goal: np.ndarray, start: np.ndarray) -> None:
+    """Drive two navigators on the same scans (120 beams ray-cast at 5 Hz from the
+    reference's robot, integrated at 100 Hz) until the reference arrives; assert every
+    plan (status, latch, radius, directions, D, W) and command is the same bit for bit, and
+    that both arrive."""
+    reference.set_goal(goal)
+    candidate.set_goal(goal)
+    pose = np.array(start, dtype=float)
+    angles = -np.pi + 2 * np.pi / 120 * np.arange(120)
+    for step in range(12_000):
+        if reference.arrived(pose):
+            break
+        if step % 20 == 0:
+            ranges = ray_cast(pose[:2], pose[2], angles, circles, segments, 8.0)
+            scan = ScanInput(ranges, float(angles[0]), 2 * np.pi / 120)
+            a = reference.on_scan(scan, pose.copy(), step * 0.01)
+            b = candidate.on_scan(scan, pose.copy(), step * 0.01)
+            assert a is not None and b is not None
+            assert a.status == b.status and a.reverse == b.reverse and a.radius == b.radius
+            for field in ("directions", "D", "waypoint"):
+                assert np.array_equal(getattr(a, field), getattr(b, field))
+            assert np.array_equal(reference.waypoint_world, candidate.waypoint_world)
+        v, om = reference.on_pose(pose)
+        assert (v, om) == candidate.on_pose(pose)
+        pose = pose + 0.01 * np.array([v * np.cos(pose[2]), v * np.sin(pose[2]), om])
+    assert reference.arrived(pose) and candidate.arrived(pose)

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 import tomli_w
-from agent_test_helpers import ray_cast
+from agent_test_helpers import drive_both_and_compare, ray_cast
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_route import (
@@ -316,27 +316,7 @@ def test_open_room_with_observe_plans_bit_for_bit_as_without_a_route() -> None:
     reference = Navigator(NavigatorParams(route=RouteParams(enabled=False)))
     candidate = Navigator(NavigatorParams(route=RouteParams()))
     goal = np.array([2.2, 0.7])
-    reference.set_goal(goal)
-    candidate.set_goal(goal)
-    pose = np.array([-2.0, -0.4, 0.3])
-    angles = -np.pi + 2 * np.pi / 120 * np.arange(120)
-    for step in range(12_000):
-        if reference.arrived(pose):
-            break
-        if step % 20 == 0:
-            ranges = ray_cast(pose[:2], pose[2], angles, pillar, ROOM, 8.0)
-            scan = ScanInput(ranges, float(angles[0]), 2 * np.pi / 120)
-            a = reference.on_scan(scan, pose.copy(), step * 0.01)
-            b = candidate.on_scan(scan, pose.copy(), step * 0.01)
-            assert a is not None and b is not None
-            assert a.status == b.status and a.reverse == b.reverse and a.radius == b.radius
-            for field in ("directions", "D", "waypoint"):
-                assert np.array_equal(getattr(a, field), getattr(b, field))
-            assert np.array_equal(reference.waypoint_world, candidate.waypoint_world)
-        v, om = reference.on_pose(pose)
-        assert (v, om) == candidate.on_pose(pose)
-        pose = pose + 0.01 * np.array([v * np.cos(pose[2]), v * np.sin(pose[2]), om])
-    assert reference.arrived(pose) and candidate.arrived(pose)
+    drive_both_and_compare(reference, candidate, pillar, ROOM, goal, np.array([-2.0, -0.4, 0.3]))
 
 
 # -- (e) the U-trap without a map --------------------------------------------------------
