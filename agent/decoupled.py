@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,7 +29,6 @@ from agent.scan import ScanInput
 
 __all__ = [
     "DecoupledController",
-    "DecoupledGains",
     "DecoupledNavigator",
     "avoid",
     "free_travel",
@@ -40,28 +38,10 @@ __all__ = [
 ]
 
 _EMPTY = np.zeros(0)
-_DEFAULTS = DecoupledParams()
 _TWO_PI = 2.0 * math.pi
 
 
-@dataclass(frozen=True)
-class DecoupledGains:
-    """Tuning of the baseline (SI units): the fields, meanings and defaults of
-    :class:`agent.baselines.params.DecoupledParams` (the ``[decoupled]`` table, which
-    :class:`DecoupledNavigator` takes its gains from); unchecked until the factory."""
-
-    lookahead_m: float = _DEFAULTS.lookahead_m
-    stop_m: float = _DEFAULTS.stop_m
-    slow_m: float = _DEFAULTS.slow_m
-    corridor_m: float = _DEFAULTS.corridor_m
-    heading_step_rad: float = _DEFAULTS.heading_step_rad
-    hysteresis_rad: float = _DEFAULTS.hysteresis_rad
-    turn_in_place_rad: float = _DEFAULTS.turn_in_place_rad
-    k_heading: float = _DEFAULTS.k_heading
-    k_goal: float = _DEFAULTS.k_goal
-
-
-def _check_gains(g: DecoupledGains) -> None:
+def _check_gains(g: DecoupledParams) -> None:
     problems = decoupled_gain_problems(g)
     if problems:
         raise InvalidParamsError(problems[0])
@@ -85,7 +65,7 @@ def lookahead_point(position: np.ndarray, start: np.ndarray, goal: np.ndarray,
 
 
 def pure_pursuit(pose: np.ndarray, target: np.ndarray, goal_distance: float, v_max: float,
-                 w_max: float, gains: DecoupledGains) -> tuple[float, float]:
+                 w_max: float, gains: DecoupledParams) -> tuple[float, float]:
     """(v m/s, omega rad/s) along the circular arc from pose (3,) through target (2,).
 
     The arc is tangent to the heading: curvature ``kappa = 2 sin(alpha) / l`` with alpha
@@ -124,7 +104,7 @@ def free_travel(points: np.ndarray, headings: np.ndarray, half_width: float) -> 
 
 
 def avoid(points: np.ndarray, v: float, omega: float, desired: float, goal_distance: float,
-          r_body: float, v_max: float, w_max: float, gains: DecoupledGains,
+          r_body: float, v_max: float, w_max: float, gains: DecoupledParams,
           side: float = -1.0) -> tuple[float, float]:
     """The reactive layer on the pursuit command (v m/s, omega rad/s).
 
@@ -172,7 +152,7 @@ DecoupledController = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, 
 
 
 def make_decoupled_controller(r_body: float, v_max: float, w_max: float,
-                              gains: DecoupledGains) -> DecoupledController:
+                              gains: DecoupledParams) -> DecoupledController:
     """Validate limits and gains once; return
     ``(pose, start, goal, points_world, side) -> (v, omega)``.
 
@@ -209,10 +189,9 @@ class DecoupledNavigator:
     a stored scan (none yet, or after :meth:`hold`) the command is zero.
     """
 
-    def __init__(self, params: NavigatorParams, gains: DecoupledGains | None = None) -> None:
+    def __init__(self, params: NavigatorParams, gains: DecoupledParams | None = None) -> None:
         self._p = params
-        self._gains = (DecoupledGains(**params.decoupled.model_dump()) if gains is None
-                       else gains)
+        self._gains = params.decoupled if gains is None else gains
         self._control = make_decoupled_controller(params.r_body, params.v_max, params.w_max,
                                                   self._gains)
         # points beyond this surface distance change neither the speed nor the heading

@@ -20,7 +20,8 @@ from agent.params import NavigatorParams
 from agent.perception.pipeline import TrackSnapshot
 from schemas.angles import wrap_angle
 
-__all__ = ["MAX_BEAMS", "MeasurementSet", "ScanInput", "measurement_points", "with_static_points"]
+__all__ = ["MAX_BEAMS", "MeasurementSet", "ScanInput", "beam_labels", "measurement_points",
+           "with_static_points"]
 
 #: refuse absurd scans outright rather than allocate (directions x points) arrays
 MAX_BEAMS = 100_000
@@ -133,6 +134,32 @@ def _beam_flags(name: str, value: np.ndarray | None, n: int) -> np.ndarray | Non
     return arr.astype(bool)
 
 
+def beam_labels(scan: ScanInput,
+                n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per beam of a scan of ``n`` beams: velocities (n, 2) m/s (zero without), and moving,
+    unconfirmed and bodies (n,) bool; moving defaults to a non-zero velocity, the others to
+    False. Raises :class:`InvalidScanError` on a shape that is not the ranges' or a
+    non-finite velocity."""
+    if scan.velocities is None:
+        vel = np.zeros((n, 2))
+    else:
+        vel = np.asarray(scan.velocities, dtype=float)
+        if vel.shape != (n, 2):
+            raise InvalidScanError(f"velocities have shape {vel.shape}, expected ({n}, 2)")
+        if np.count_nonzero(np.isfinite(vel)) != vel.size:
+            raise InvalidScanError("velocities must be finite")
+    moving = _beam_flags("moving", scan.moving, n)
+    if moving is None:
+        moving = np.any(vel != 0.0, axis=1)
+    unconfirmed = _beam_flags("unconfirmed", scan.unconfirmed, n)
+    if unconfirmed is None:
+        unconfirmed = np.zeros(n, dtype=bool)
+    bodies = _beam_flags("bodies", scan.bodies, n)
+    if bodies is None:
+        bodies = np.zeros(n, dtype=bool)
+    return vel, moving, unconfirmed, bodies
+
+
 def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementSet:
     """Apply the no-return / too-close / invalid rules; raise :class:`InvalidScanError`."""
     try:
@@ -151,23 +178,7 @@ def measurement_points(scan: ScanInput, params: NavigatorParams) -> MeasurementS
     if scan.beam_angles is not None:
         scan.angles()  # raises InvalidScanError on a malformed per-beam layout
 
-    if scan.velocities is None:
-        vel = np.zeros((n, 2))
-    else:
-        vel = np.asarray(scan.velocities, dtype=float)
-        if vel.shape != (n, 2):
-            raise InvalidScanError(f"velocities have shape {vel.shape}, expected ({n}, 2)")
-        if np.count_nonzero(np.isfinite(vel)) != vel.size:
-            raise InvalidScanError("velocities must be finite")
-    moving = _beam_flags("moving", scan.moving, n)
-    if moving is None:
-        moving = np.any(vel != 0.0, axis=1)
-    unconfirmed = _beam_flags("unconfirmed", scan.unconfirmed, n)
-    if unconfirmed is None:
-        unconfirmed = np.zeros(n, dtype=bool)
-    bodies = _beam_flags("bodies", scan.bodies, n)
-    if bodies is None:
-        bodies = np.zeros(n, dtype=bool)
+    vel, moving, unconfirmed, bodies = beam_labels(scan, n)
 
     invalid = np.isnan(ranges) | (np.isfinite(ranges) & (ranges < 0.0))
     n_invalid = int(np.count_nonzero(invalid))

@@ -265,10 +265,8 @@ class World:
         stand still at ``stop_by``, and nothing at all from one step before it. Bodies
         without an acceleration limit stop at once, one step before their ``stop_by``."""
         left = self._stop_by - self.t - 2.0 * dt
-        over = left <= 0.0
-        with np.errstate(invalid="ignore"):  # inf * 0 where a body has no limit
-            cap = np.where(over, 0.0, self._a_max * np.maximum(left, 0.0))
-        cap = np.where(np.isnan(cap), np.inf, cap)
+        with np.errstate(invalid="ignore"):  # inf * 0 where a body has no limit: masked
+            cap = np.where(left > 0.0, self._a_max * left, 0.0)
         speeds = np.copysign(np.minimum(np.abs(speeds), cap), speeds)
         omegas = np.where(self._stop_by - self.t <= dt, 0.0, omegas)
         return speeds, omegas

@@ -25,7 +25,7 @@ from agent.errors import InvalidGoalError, InvalidScanError
 from agent.route.grid import OccupancyGrid, inflate_cells
 from agent.route.params import RouteParams
 from agent.route.plan import Route, RouteTarget
-from agent.scan import ScanInput
+from agent.scan import ScanInput, beam_labels
 
 __all__ = ["ObservedGrid", "ObservedRoute", "beam_cells", "make_observed_route",
            "static_returns", "window_origin"]
@@ -99,30 +99,17 @@ def beam_cells(shape: tuple[int, int], origin: np.ndarray, ends: np.ndarray,
 def static_returns(scan: ScanInput) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Ranges (B,) m, beam angles (B,) rad in the scan frame and static (B,) bool: not
     flagged moving (by default, a non-zero velocity, as the planner reads it), unconfirmed
-    or on a body. None for a malformed scan (the planner rejects it right after)."""
+    or on a body (:func:`agent.scan.beam_labels`). None for a malformed scan (the planner
+    rejects it right after)."""
     try:
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         if ranges.ndim != 1:
             return None
         angles = scan.angles()
+        _, moving, unconfirmed, bodies = beam_labels(scan, ranges.shape[0])
     except (TypeError, ValueError, InvalidScanError):
         return None
-    n = ranges.shape[0]
-    static = np.ones(n, dtype=bool)
-    moving = scan.moving
-    if moving is None and scan.velocities is not None:
-        velocities = np.asarray(scan.velocities)
-        if velocities.shape != (n, 2):
-            return None
-        moving = np.any(velocities != 0.0, axis=1)
-    for flags in (moving, scan.unconfirmed, scan.bodies):
-        if flags is None:
-            continue
-        flags = np.asarray(flags)
-        if flags.shape != (n,):
-            return None
-        static &= ~flags.astype(bool)
-    return ranges, angles, static
+    return ranges, angles, ~(moving | unconfirmed | bodies)
 
 
 def window_origin(robot: np.ndarray, goal: np.ndarray, width: float,

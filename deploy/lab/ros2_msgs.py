@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Final, Literal
+from typing import Any, Final, Literal, get_args
 
 import numpy as np
 from rosbags.serde import SerdeError
@@ -54,7 +54,7 @@ Distro = Literal["humble", "jazzy"]
 #: them (the stamp is the newest beam's, the beams listed against the spin), "instant" as
 #: one instant (the stamp)
 ScanTiming = Literal["rep", "ld08", "instant"]
-SCAN_TIMINGS: Final = ("rep", "ld08", "instant")
+SCAN_TIMINGS: Final = get_args(ScanTiming)
 #: rad: where, counter-clockwise in its own frame, the LDS-02 driver's turn begins and ends.
 #: The driver cuts a turn where the sensor's raw (clockwise) angle wraps at 0 and turns every
 #: point to a counter-clockwise angle of 360 deg - raw + atan((0.11923 d - 20.14) / (d + 5.9))
@@ -62,6 +62,7 @@ SCAN_TIMINGS: Final = ("rep", "ld08", "instant")
 #: atan(0.11923). Starting the list there leaves only nearer returns just below the seam
 #: (1.2 deg wide at 1 m, 3.9 deg at 0.3 m) with a beam time one turn off: those are dropped.
 LD08_SEAM_RAD: Final = math.atan(0.11923)
+
 SCAN_TYPE: Final = "sensor_msgs/msg/LaserScan"
 TWIST_TYPE: Final = "geometry_msgs/msg/Twist"
 TWIST_STAMPED_TYPE: Final = "geometry_msgs/msg/TwistStamped"
@@ -134,6 +135,12 @@ def _insetnav_timing(ros_stamp: float, beams: int, time_increment: float,
     return ros_to_insetnav_stamp(ros_stamp, beams, time_increment), time_increment
 
 
+def _ld08_shift_rad(d_mm: np.ndarray) -> np.ndarray:
+    """The driver's per-point angle correction (rad) for its optical offset, d in mm; it
+    tends to :data:`LD08_SEAM_RAD` with the range."""
+    return np.arctan((0.11923 * d_mm - 20.14) / (d_mm + 5.9))
+
+
 def _ld08_seam_start(ranges: np.ndarray, angle_min: float,
                      angle_increment: float) -> tuple[np.ndarray, float]:
     """A counter-clockwise LDS-02 turn (ranges (n,), angles rad) started at the driver's
@@ -159,10 +166,8 @@ def _ld08_seam_start(ranges: np.ndarray, angle_min: float,
     # beam between neighbours 1 deg apart, rather than a point in the wrong place and none
     # in the right one. A bin holds a point up to one bin above its angle, hence the + inc.
     with np.errstate(invalid="ignore"):
-        d_mm = 1000.0 * full
-        shift = np.arctan((0.11923 * d_mm - 20.14) / (d_mm + 5.9))
         newest = ((angles < LD08_SEAM_RAD) & np.isfinite(full) & (full > 0.0)
-                  & (angles + angle_increment > shift))
+                  & (angles + angle_increment > _ld08_shift_rad(1000.0 * full)))
     full = np.where(newest, np.nan, full)
     return np.roll(full, -first), angle_min + first * angle_increment
 

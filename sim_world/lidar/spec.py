@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -22,7 +22,7 @@ _TWO_PI = 2.0 * math.pi
 #: the ways a LiDAR can turn, seen from above: counter-clockwise (its beams measured in their
 #: counter-clockwise order) or clockwise (against it)
 Spin = Literal["ccw", "cw"]
-SPINS: tuple[Spin, ...] = ("ccw", "cw")
+SPINS: tuple[Spin, ...] = get_args(Spin)
 # beams within this angle (rad) outside a primitive's exact interval are still intersected;
 # rounding moves a grazing hit by far less (< 1e-9 rad once the near-sensor case is excluded)
 ANGLE_PAD = 1e-6

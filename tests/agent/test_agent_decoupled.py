@@ -10,8 +10,8 @@ from agent_test_helpers import clearance_to_world, ray_cast
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from agent.baselines.params import DecoupledParams
 from agent.decoupled import (
-    DecoupledGains,
     DecoupledNavigator,
     avoid,
     free_travel,
@@ -25,7 +25,7 @@ from agent.runtime import AgentRuntime
 from agent.scan import ScanInput
 from schemas.messages import EStop, LaserScan, Pose2D
 
-GAINS = DecoupledGains()
+GAINS = DecoupledParams()
 P = NavigatorParams(policy="decoupled")
 BEAMS = 360
 ANGLES = -np.pi + 2 * np.pi / BEAMS * np.arange(BEAMS)
@@ -258,7 +258,7 @@ def test_no_scan_hold_and_arrival_give_zero_and_bad_scans_raise() -> None:
                                                ("k_goal", math.nan),
                                                ("turn_in_place_rad", 2.0)])
 def test_bad_gains_are_refused_once_by_the_factory(field, value) -> None:
-    gains = DecoupledGains(**{field: value})
+    gains = DecoupledParams.model_construct(**{field: value})  # unchecked, as a caller's
     with pytest.raises(InvalidParamsError, match=field):
         make_decoupled_controller(P.r_body, P.v_max, P.w_max, gains)
 
