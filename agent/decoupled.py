@@ -253,7 +253,7 @@ class DecoupledNavigator:
         status = "latched" if np.array_equal(self._target, self._goal) else "ok"
         return PlanResult(_EMPTY, _EMPTY, local, 0.0, status, False)
 
-    def on_pose(self, pose: np.ndarray) -> tuple[float, float]:
+    def on_pose(self, pose: np.ndarray, stamp: float | None = None) -> tuple[float, float]:
         """(v m/s, omega rad/s); (0, 0) with no goal, no scan, or arrived."""
         p = validate_pose(pose)
         if self._goal is None or self._start is None or self._points is None:

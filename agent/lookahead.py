@@ -21,13 +21,23 @@ import numpy as np
 
 from agent.perception.pipeline import TrackSnapshot
 
-__all__ = ["Movers", "contact_times", "movers_in_scan_frame"]
+__all__ = [
+    "PERSON_SPEED_FACTOR",
+    "Movers",
+    "PeopleInReach",
+    "contact_times",
+    "drives_towards",
+    "movers_in_scan_frame",
+    "people_in_reach",
+]
 
 #: number of intervals the look-ahead is cut into (the relative motion is linear in each;
 #: the k-th ends at lookahead * (k / _STEPS)^2: 21 ms first, 0.48 s last over 3 s)
 _STEPS = 12
 #: sigma multiple of the speed uncertainty added to the clearance per second ahead
 _SIGMAS = 2.0
+#: movers faster than this times the robot's v_max are people: the fleet's robots never are
+PERSON_SPEED_FACTOR = 1.5
 
 
 @dataclass(frozen=True)
@@ -141,3 +151,62 @@ def _first_contact(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarra
     end = (qa + 2.0 * qb + qc) <= 0.0
     s = np.where(ok, entry, np.where(end, 1.0, np.inf))
     return np.where(inside, 0.0, s)
+
+
+@dataclass(frozen=True)
+class PeopleInReach:
+    """The people of one scan who could reach the robot within one certificate, world
+    frame: positions (K, 2) m at ``stamp`` (s), velocities (K, 2) m/s, radii (K,) m, and
+    reach (K,) m, the gap to the robot's body that each can close in that time."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+    reach: np.ndarray
+    stamp: float
+
+    @classmethod
+    def none(cls) -> PeopleInReach:
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), 0.0)
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+
+def people_in_reach(tracks: TrackSnapshot | None, stamp: float, v_max: float,
+                    horizon_s: float) -> PeopleInReach:
+    """The people of a scan at ``stamp``: confirmed tracks faster than
+    ``PERSON_SPEED_FACTOR v_max`` (m/s) and, by one sigma of their speed uncertainty, faster
+    than any robot of the fleet (``v_max``): robots read as fast on noise carry sigmas of
+    0.33-0.57 m/s at 0.33-0.45 m/s. Each with the gap (m) it closes in ``horizon_s`` at its
+    speed plus two sigma."""
+    if tracks is None or tracks.ids.shape[0] == 0:
+        return PeopleInReach.none()
+    speed = np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1])
+    std = np.zeros_like(speed) if tracks.speed_std is None else tracks.speed_std
+    keep = (tracks.confirmed & (speed > PERSON_SPEED_FACTOR * v_max)
+            & (speed - std > v_max))
+    if not np.count_nonzero(keep):
+        return PeopleInReach.none()
+    reach = (speed[keep] + _SIGMAS * std[keep]) * horizon_s
+    return PeopleInReach(tracks.positions[keep].copy(), tracks.velocities[keep].copy(),
+                         tracks.radii[keep].copy(), reach, stamp)
+
+
+def drives_towards(pose: np.ndarray, v: float, stamp: float, people: PeopleInReach,
+                   r_body: float) -> bool:
+    """True when the speed ``v`` (m/s, signed along the heading of ``pose`` (3,) [x, y,
+    yaw]) drives towards a person within their reach of the robot's body at ``stamp`` (s)
+    and closes in on them: a component towards their centre, and the two getting closer
+    (the contact rule's "robot at fault", sim_world/monitor/blame.py). Each person walks on
+    at their velocity from the scan's stamp."""
+    if len(people) == 0 or v == 0.0:
+        return False
+    dt = max(stamp - people.stamp, 0.0)
+    centres = people.positions + people.velocities * dt
+    line = centres - pose[:2]
+    gap = np.hypot(line[:, 0], line[:, 1]) - people.radii - r_body
+    heading = v * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    towards = line @ heading > 0.0
+    closing = np.einsum("ij,ij->i", heading[None, :] - people.velocities, line) > 0.0
+    return bool(np.count_nonzero(towards & closing & (gap < people.reach)))

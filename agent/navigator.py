@@ -24,7 +24,7 @@ import numpy as np
 
 from agent.controller import choose_reverse, make_controller
 from agent.errors import InvalidPoseError, InvalidScanError
-from agent.lookahead import movers_in_scan_frame
+from agent.lookahead import PeopleInReach, drives_towards, movers_in_scan_frame, people_in_reach
 from agent.params import NavigatorParams
 from agent.planner import Planner, PlanResult, validate_goal
 from agent.route.known import make_map_points, make_on_map
@@ -103,6 +103,10 @@ class Navigator:
         self._latched_goal = False
         self._reverse: bool | None = None  # None until the first pose after adoption
         self._holding = False
+        # the people of the last scan who could reach the robot within one certificate
+        self._people = PeopleInReach.none()
+        #: commands whose speed was dropped because it drove towards a person in reach
+        self.stops_towards_people = 0
 
     @property
     def goal(self) -> np.ndarray | None:
@@ -171,6 +175,8 @@ class Navigator:
         dx, dy = target[0] - pose[0], target[1] - pose[1]
         goal_scan = np.array([c * dx + s * dy, -s * dx + c * dy])
         scan = self._known_static(scan, pose)
+        self._people = people_in_reach(scan.tracks, stamp, self._p.v_max,
+                                       self._p.certified_horizon)
         try:
             movers = movers_in_scan_frame(scan.tracks, pose, self._p.perception.static_speed_mps)
             walls = (None if self._map_points is None
@@ -226,9 +232,12 @@ class Navigator:
         self._holding = holding
         self._latched_goal = False
 
-    def on_pose(self, pose: np.ndarray) -> tuple[float, float]:
+    def on_pose(self, pose: np.ndarray, stamp: float | None = None) -> tuple[float, float]:
         """(v m/s, omega rad/s) against the adopted W; (0, 0) with no W, holding, arrived,
-        or W behind the robot within the sensing error."""
+        or W behind the robot within the sensing error. With the pose's ``stamp`` (s), the
+        speed is 0 (the turn goes on) while it would drive towards a person who could reach
+        the robot within one certificate: near people the robot may stand, turn, or move
+        away or across, never into them (deploy/docs/navigator.md)."""
         p = validate_pose(pose)
         if self._w is None or self._holding or self._r0 == 0.0:
             return 0.0, 0.0
@@ -238,4 +247,9 @@ class Navigator:
             self._reverse = choose_reverse(p, self._w, self._p.forward_only)
         if self._reverse and math.hypot(p[0] - self._w[0], p[1] - self._w[1]) <= self._dead_band:
             return 0.0, 0.0
-        return self._control(p, self._w, self._reverse)
+        v, omega = self._control(p, self._w, self._reverse)
+        if stamp is not None and drives_towards(p, v, stamp, self._people, self._p.r_body):
+            # v = 0 keeps dR/dt = 0: the robot stays in its disc while it turns
+            self.stops_towards_people += 1
+            return 0.0, omega
+        return v, omega

@@ -16,7 +16,7 @@ from agent.constraints import compute_D, direction_basis
 from agent.controller import choose_reverse
 from agent.errors import InvalidGoalError
 from agent.liveness import JamPhase, JamResolver
-from agent.lookahead import Movers, contact_times
+from agent.lookahead import PERSON_SPEED_FACTOR, Movers, contact_times
 from agent.params import NavigatorParams
 from agent.scan import MeasurementSet, ScanInput, measurement_points, with_static_points
 from agent.waypoint import closest_on_rays, side_step
@@ -28,8 +28,6 @@ __all__ = ["STATUSES", "PlanResult", "Planner", "validate_goal"]
 STATUSES = ("ok", "latched", "holding", "margin_relaxed", "stalled", "escape")
 
 _ORIGIN_POSE = np.zeros(3)
-#: movers faster than this times v_max are the look-ahead's (see Planner._clear_ahead)
-_LOOKAHEAD_SPEED_FACTOR = 1.5
 #: longest move (m) the stall fallback takes in one planning instance
 _SIDE_STEP_M = 0.5
 
@@ -263,7 +261,7 @@ class Planner:
         p = self._p
         if movers is None or p.lookahead_s <= 0.0:
             return None
-        fast = movers.faster_than(_LOOKAHEAD_SPEED_FACTOR * p.v_max)
+        fast = movers.faster_than(PERSON_SPEED_FACTOR * p.v_max)
         if len(fast) == 0:
             return None
         reach = np.minimum(np.maximum(aim[0] * basis[:, 0] + aim[1] * basis[:, 1], 0.0), D)

@@ -347,7 +347,7 @@ class AgentRuntime:
         if self._check_adoption:
             self._check_adoption = False
             self._check_inside(pose)
-        v, omega = self.navigator.on_pose(pose)
+        v, omega = self.navigator.on_pose(pose, stamp)
         v = self._braked(v, stamp)
         if self.navigator.arrived(pose):
             self._state = "arrived"

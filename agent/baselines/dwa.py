@@ -259,7 +259,7 @@ class DwaNavigator:
                                    pose[1] + s * end[0] + c * end[1]])
         return PlanResult(_EMPTY, _EMPTY, end.copy(), 0.0, status, False)
 
-    def on_pose(self, pose: np.ndarray) -> tuple[float, float]:
+    def on_pose(self, pose: np.ndarray, stamp: float | None = None) -> tuple[float, float]:
         """(v m/s, omega rad/s): the command of the last scan; (0, 0) without one or arrived."""
         p = validate_pose(pose)
         if self._goal is None or self._command is None or self.arrived(p):

@@ -395,7 +395,7 @@ class OrcaNavigator:
         local = np.array([c * step[0] + s * step[1], -s * step[0] + c * step[1]])
         return PlanResult(_EMPTY, _EMPTY, local, 0.0, status, False)
 
-    def on_pose(self, pose: np.ndarray) -> tuple[float, float]:
+    def on_pose(self, pose: np.ndarray, stamp: float | None = None) -> tuple[float, float]:
         """(v m/s, omega rad/s) following the held velocity from this pose (3,) world."""
         p = validate_pose(pose)
         if self._goal is None or self._held is None:

@@ -1,0 +1,119 @@
+"""Never into a person: the speed is dropped while it would drive towards someone in reach.
+
+The rule against brute force (a small step along the heading: does the distance to the
+person's centre shrink?), and the navigator's commands with a person in and out of reach.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agent.lookahead import PERSON_SPEED_FACTOR, PeopleInReach, drives_towards, people_in_reach
+from agent.navigator import Navigator
+from agent.params import NavigatorParams
+from agent.perception.pipeline import TrackSnapshot
+from agent.scan import ScanInput
+
+R_BODY = 0.105
+
+
+def _tracks(positions, velocities, confirmed=None, speed_std=0.1) -> TrackSnapshot:
+    pos = np.array(positions, dtype=float).reshape(-1, 2)
+    n = pos.shape[0]
+    return TrackSnapshot(np.arange(n), pos, np.array(velocities, dtype=float).reshape(n, 2),
+                         np.full(n, 0.25),
+                         np.ones(n, bool) if confirmed is None else np.array(confirmed),
+                         np.full(n, 10), np.full(n, speed_std))
+
+
+def _brute_towards(pose, v, stamp, people: PeopleInReach, eps=1e-7) -> bool:
+    """A step of eps seconds at v along the heading: closer to a person in reach?"""
+    step = v * eps * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    for k in range(len(people)):
+        centre = people.positions[k] + people.velocities[k] * max(stamp - people.stamp, 0.0)
+        now = math.dist(pose[:2], centre)
+        if now - people.radii[k] - R_BODY >= people.reach[k]:
+            continue
+        # towards their centre, and closer to where they are a moment later
+        later = centre + people.velocities[k] * eps
+        if (math.dist(pose[:2] + step, centre) < now - 1e-15
+                and math.dist(pose[:2] + step, later) < now - 1e-15):
+            return True
+    return False
+
+
+coord = st.floats(-2.0, 2.0, allow_nan=False)
+vel = st.floats(-1.5, 1.5, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=coord, y=coord, yaw=st.floats(-math.pi, math.pi),
+       v=st.one_of(st.floats(-0.22, -1e-3), st.floats(1e-3, 0.22), st.just(0.0)),
+       dt=st.floats(0.0, 0.4),
+       people=st.lists(st.tuples(coord, coord, vel, vel), min_size=1, max_size=3))
+def test_towards_a_person_in_reach_matches_brute_force(x, y, yaw, v, dt, people):
+    arr = np.array(people)
+    tracks = _tracks(arr[:, :2], arr[:, 2:])
+    near = people_in_reach(tracks, 1.0, 0.22, 0.35)
+    pose = np.array([x, y, yaw])
+    # a heading (or a relative velocity) at right angles to a centre line is neither:
+    # brute force cannot decide it
+    heading = np.array([math.cos(yaw), math.sin(yaw)])
+    for k in range(len(near)):
+        centre = near.positions[k] + near.velocities[k] * dt
+        line = centre - pose[:2]
+        scale = 1e-6 * (1 + np.hypot(*line))
+        if (abs(line @ heading) < scale
+                or abs(line @ (v * heading - near.velocities[k])) < scale):
+            return
+    got = drives_towards(pose, v, 1.0 + dt, near, R_BODY)
+    assert got == _brute_towards(pose, v, 1.0 + dt, near)
+
+
+def test_only_confirmed_people_faster_than_robots_are_in_reach():
+    """A robot of the fleet (at most v_max), an unconfirmed track and a track read as fast
+    with a sigma that reaches down to v_max are not people; a person's reach is their speed
+    plus two sigma over the horizon."""
+    speed = PERSON_SPEED_FACTOR * 0.22
+    tracks = _tracks([[1, 0], [0, 1], [2, 2]], [[0.22, 0], [speed + 0.5, 0], [1.0, 0]],
+                     confirmed=[True, True, False], speed_std=0.2)
+    near = people_in_reach(tracks, 3.0, 0.22, 0.35)
+    assert len(near) == 1 and np.allclose(near.positions, [[0, 1]])
+    assert math.isclose(near.reach[0], (speed + 0.5 + 2 * 0.2) * 0.35)
+    assert near.stamp == 3.0
+    noisy = _tracks([[0, 1]], [[0.4, 0]], speed_std=0.4)  # 0.4 - 0.4 m/s: maybe a robot
+    assert len(people_in_reach(noisy, 3.0, 0.22, 0.35)) == 0
+
+
+def _open_scan(tracks: TrackSnapshot | None) -> ScanInput:
+    n = 360
+    return ScanInput(ranges=np.full(n, np.inf), angle_min=-math.pi,
+                     angle_increment=2 * math.pi / n, tracks=tracks)
+
+
+def test_the_navigator_stands_and_turns_rather_than_drive_into_a_person():
+    """Open space, the goal 3 m ahead, a person walking across 0.3 m ahead of the body: the
+    plan is a move ahead, and the command keeps its turn but drops its speed; the same
+    person behind the robot, or out of reach, leaves the command as it is."""
+    p = NavigatorParams()
+    pose = np.array([0.0, 0.0, 0.0])
+
+    def command(person_xy, with_stamp=True):
+        nav = Navigator(p)
+        nav.set_goal(np.array([3.0, 0.0]))
+        tracks = _tracks([person_xy], [[0.0, 1.0]])
+        nav.on_scan(_open_scan(tracks), pose, 0.0)
+        return nav.on_pose(pose, 0.05 if with_stamp else None), nav.stops_towards_people
+
+    (v_free, w_free), _ = command((0.3 + 0.25 + R_BODY, 0.0), with_stamp=False)
+    assert v_free > 0.0
+    (v, w), stops = command((0.3 + 0.25 + R_BODY, 0.0))
+    assert v == 0.0 and w == w_free and stops == 1
+    (v_behind, w_behind), stops = command((-(0.3 + 0.25 + R_BODY), 0.0))
+    assert (v_behind, w_behind) == (v_free, w_free) and stops == 0
+    (v_far, _), stops = command((3.0, 0.0))  # 2.6 m away: 1.2 m/s closes 0.5 m in 0.35 s
+    assert v_far == v_free and stops == 0
