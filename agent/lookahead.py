@@ -206,7 +206,7 @@ def drives_towards(pose: np.ndarray, v: float, stamp: float, people: PeopleInRea
     centres = people.positions + people.velocities * dt
     line = centres - pose[:2]
     gap = np.hypot(line[:, 0], line[:, 1]) - people.radii - r_body
-    heading = v * np.array([math.cos(pose[2]), math.sin(pose[2])])
-    towards = line @ heading > 0.0
-    closing = np.einsum("ij,ij->i", heading[None, :] - people.velocities, line) > 0.0
+    velocity = v * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    towards = line @ velocity > 0.0
+    closing = np.einsum("ij,ij->i", velocity[None, :] - people.velocities, line) > 0.0
     return bool(np.count_nonzero(towards & closing & (gap < people.reach)))

@@ -90,7 +90,7 @@ def record_run(scenario: Scenario, pparams: PerceptionParams) -> list[dict]:
                             "velocities": snap.velocities, "radii": snap.radii})
         if world.step_index % frame_every == 0:
             for rid, nav in navs.items():
-                world.set_command(rid, *nav.on_pose(pose_of[rid]))
+                world.set_command(rid, *nav.on_pose(pose_of[rid], t))
         world.step()
     return records
 

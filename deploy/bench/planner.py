@@ -134,7 +134,7 @@ def _plan_case(beams: int, fraction: float, mode: VelocityMode, plans: int,
         # one stamp for every repeat: the same scene replayed is no-progress, and the
         # stall fallback would otherwise take over after stall_time_s
         nav.on_scan(scene.scan, scene.pose, 0.0)
-        nav.on_pose(scene.pose)
+        nav.on_pose(scene.pose, 0.0)  # with its stamp: the people rule is part of it
 
     return time_calls(once, plans, warmup)
 
