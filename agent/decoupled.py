@@ -189,6 +189,9 @@ class DecoupledNavigator:
     a stored scan (none yet, or after :meth:`hold`) the command is zero.
     """
 
+    #: no people rule here (agent/lookahead.py drives_towards is the invariant set's)
+    stops_towards_people = 0
+
     def __init__(self, params: NavigatorParams, gains: DecoupledParams | None = None) -> None:
         self._p = params
         self._gains = params.decoupled if gains is None else gains

@@ -20,6 +20,10 @@ __all__ = ["NavigationPolicy", "make_navigator"]
 class NavigationPolicy(Protocol):
     """What :class:`agent.runtime.AgentRuntime` needs from a navigator."""
 
+    #: commands whose speed the policy set to 0 because they drove towards a person in
+    #: reach (agent/lookahead.py); the baselines have no such rule and keep 0
+    stops_towards_people: int
+
     @property
     def waypoint_world(self) -> np.ndarray | None: ...
 

@@ -31,6 +31,8 @@ class RuntimeStats:
     braking_commands: int = 0
     #: plans whose disc the robot had left by more than the margin at its first pose after
     outside_disc_at_adoption: int = 0
+    #: commands stopped by the policy's people rule (set from the policy at each status)
+    stops_towards_people: int = 0
 
     def __post_init__(self) -> None:
         self.compute_ms: deque[float] = deque(maxlen=_KEPT)
@@ -53,6 +55,7 @@ def agent_status(stats: RuntimeStats, *, stamp: float, robot_id: str, state: str
         deadline_misses=stats.deadline_misses,
         outside_disc_at_adoption=stats.outside_disc_at_adoption,
         braking_commands=stats.braking_commands,
+        stops_towards_people=stats.stops_towards_people,
         rejected=dict(rejected),
     )
 

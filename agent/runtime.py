@@ -402,6 +402,7 @@ class AgentRuntime:
     def status(self, rejected_on_wire: Counter[str]) -> AgentStatus:
         pose = self.poses.newest()
         distance = None
+        self.stats.stops_towards_people = self.navigator.stops_towards_people
         if pose is not None and self.goal is not None:
             distance = math.hypot(pose[0] - self.goal[0], pose[1] - self.goal[1])
         return agent_status(self.stats, stamp=self.poses.newest_stamp or 0.0,

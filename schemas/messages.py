@@ -333,7 +333,9 @@ class AgentStatus(Message):
     ``outside_disc_at_adoption``: plans whose disc the robot was already outside (by more
     than the margin allows) at its first pose after the plan: the margin did not cover
     the robot's motion since the scan. ``braking_commands``: commands slowed because their
-    plan's certificate was running out (no new plan in time).
+    plan's certificate was running out (no new plan in time). ``stops_towards_people``:
+    commands whose speed was set to 0 because they drove towards a person who could reach
+    the robot within one certificate (0 for policies without that rule).
     """
 
     TYPE_TAG: ClassVar[str] = "insetnav/AgentStatus"
@@ -354,6 +356,7 @@ class AgentStatus(Message):
     rejected: Counts
     outside_disc_at_adoption: Count = 0
     braking_commands: Count = 0
+    stops_towards_people: Count = 0
 
 
 class ProcessStatus(Message):

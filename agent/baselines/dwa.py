@@ -161,6 +161,9 @@ class DwaNavigator:
     no trajectory was valid, or once arrived within goal_tolerance).
     """
 
+    #: no people rule here (agent/lookahead.py drives_towards is the invariant set's)
+    stops_towards_people = 0
+
     def __init__(self, params: NavigatorParams) -> None:
         self._p = params
         self._plan = make_dwa_planner(params)

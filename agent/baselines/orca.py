@@ -310,6 +310,9 @@ class OrcaNavigator:
     still) or arrival: (0, 0).
     """
 
+    #: no people rule here (agent/lookahead.py drives_towards is the invariant set's)
+    stops_towards_people = 0
+
     def __init__(self, params: NavigatorParams) -> None:
         self._p = params
         o = params.orca

@@ -113,6 +113,7 @@ def metrics_columns(metrics: Mapping[str, Any]) -> dict[str, Any]:
         "min_clearance_m": m["min_clearance_m"],
         "contract_violations": int(m.get("contract_violations", 0)), **contract_by_kind(m),
         "deadline_misses": int(m.get("planner", {}).get("deadline_misses", 0)),
+        "stops_towards_people": int(m.get("planner", {}).get("stops_towards_people", 0)),
         "uncertified_motion_s": float(m.get("uncertified_motion_s", 0.0)),
         "escape_motion_s": float(m.get("escape_motion_s", 0.0)),
         "n_deadlocks": int(m.get("n_deadlocks", 0)),

@@ -62,7 +62,8 @@ def summarise(runs: Sequence[dict]) -> list[dict]:
             "stalled_plan_fraction": stalled / plans if plans else 0.0,
             # runs of an older suite.json lack these: None, not a false 0
             **{k: (sum(r[k] for r in rs) if all(k in r for r in rs) else None)
-               for k in ("uncertified_motion_s", "escape_motion_s", "n_deadlocks")},
+               for k in ("uncertified_motion_s", "escape_motion_s", "n_deadlocks",
+                         "stops_towards_people")},
         })
     order = {n: i for i, n in enumerate(SUITE)}
     rows.sort(key=lambda r: (order.get(r["scenario"], len(order)), r["scenario"],
@@ -129,12 +130,13 @@ def render_markdown(summary: Sequence[dict], table1: Sequence[dict], config: dic
         "robot moved with no certified plan (sim_world/monitor/certificate.py; every motion of "
         "a baseline, which certifies nothing, counts); escape: seconds on escapes (no disc "
         "was free of the movers); deadlocks: groups of robots near each other with no "
-        "progress for 20 s (sim_world/monitor/deadlock.py).", "",
+        "progress for 20 s (sim_world/monitor/deadlock.py); people stops: commands whose "
+        "speed the invariant set's people rule set to 0 (deploy/docs/navigator.md).", "",
         "| scenario | policy | runs | success | reached | coll. | at fault | contract viol. "
         "| left set | body entered | static overlap | moved holding | makespan s "
         "| time to goal s | path m | curvature | min clear. m | plan ms p50 | p99 "
-        "| stalled plans | uncertified s | escape s | deadlocks |",
-        "|" + "---|" * 23,
+        "| stalled plans | uncertified s | escape s | deadlocks | people stops |",
+        "|" + "---|" * 24,
     ]
     for r in summary:
         lines.append(
@@ -147,7 +149,8 @@ def render_markdown(summary: Sequence[dict], table1: Sequence[dict], config: dic
             f"| {_f(r['min_clearance_m'], '.3f')} | {_f(r['compute_ms_median'], '.2f')} "
             f"| {_f(r['compute_ms_p99'], '.2f')} | {r['stalled_plan_fraction']:.1%} "
             f"| {_f(r.get('uncertified_motion_s'), '.1f')} "
-            f"| {_f(r.get('escape_motion_s'), '.1f')} | {_f(r.get('n_deadlocks'), 'd')} |")
+            f"| {_f(r.get('escape_motion_s'), '.1f')} | {_f(r.get('n_deadlocks'), 'd')} "
+            f"| {_f(r.get('stops_towards_people'), 'd')} |")
     lines += ["", "## Table I layout (4-agent runs without people)", "",
               "| scenario | seed | agent | path (decoupled) m | path (DWA) m "
               "| path (proposed) m | difference m | curvature (decoupled) | curvature (DWA) "

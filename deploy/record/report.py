@@ -39,7 +39,9 @@ def _planner_summary(rec: Recording) -> dict:
     # as sim_world counts in a live run
     return {**planner_compute([p.compute_ms for plans in rec.plans.values() for p in plans
                                if is_planner_call(p.status, p.compute_ms)]),
-            "deadline_misses": int(sum(s.deadline_misses for s in rec.statuses.values()))}
+            "deadline_misses": int(sum(s.deadline_misses for s in rec.statuses.values())),
+            "stops_towards_people": int(sum(s.stops_towards_people
+                                            for s in rec.statuses.values()))}
 
 
 def recompute_metrics(rec: Recording) -> dict:

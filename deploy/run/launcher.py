@@ -126,10 +126,12 @@ def prepare_run(scenario: Scenario, out_dir: Path) -> Path:
 
 def _planner_summary(world: dict, statuses: dict[str, AgentStatus]) -> dict:
     """sim_world counts every plan's compute time (it receives every PlanInfo anyway); the
-    agents' statuses say how many plans missed their deadline."""
+    agents' statuses say how many plans missed their deadline and how many commands the
+    people rule stopped."""
     planner = {"plans": 0, "compute_ms_median": 0.0, "compute_ms_p99": 0.0,
                **world.get("planner", {})}
     planner["deadline_misses"] = int(sum(s.deadline_misses for s in statuses.values()))
+    planner["stops_towards_people"] = int(sum(s.stops_towards_people for s in statuses.values()))
     return planner
 
 

@@ -140,7 +140,9 @@ def run_offline(scenario: Scenario, *, params_override: Mapping[str, object] | N
                 for body_id, p in zip(snap.ids, snap.poses, strict=True))
         world.step()
     planner = {**planner_compute(result.compute_ms),
-               "deadline_misses": sum(r.stats.deadline_misses for r in runtimes.values())}
+               "deadline_misses": sum(r.stats.deadline_misses for r in runtimes.values()),
+               "stops_towards_people": sum(r.navigator.stops_towards_people
+                                           for r in runtimes.values())}
     for runtime in runtimes.values():
         for reason, n in runtime.rejected.items():
             result.rejected[reason] = result.rejected.get(reason, 0) + n

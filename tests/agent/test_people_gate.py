@@ -7,6 +7,7 @@ person's centre shrink?), and the navigator's commands with a person in and out 
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 from hypothesis import given, settings
@@ -16,7 +17,9 @@ from agent.lookahead import PERSON_SPEED_FACTOR, PeopleInReach, drives_towards, 
 from agent.navigator import Navigator
 from agent.params import NavigatorParams
 from agent.perception.pipeline import TrackSnapshot
+from agent.runtime import AgentRuntime
 from agent.scan import ScanInput
+from schemas.messages import LaserScan, Pose2D
 
 R_BODY = 0.105
 
@@ -117,3 +120,22 @@ def test_the_navigator_stands_and_turns_rather_than_drive_into_a_person():
     assert (v_behind, w_behind) == (v_free, w_free) and stops == 0
     (v_far, _), stops = command((3.0, 0.0))  # 2.6 m away: 1.2 m/s closes 0.5 m in 0.35 s
     assert v_far == v_free and stops == 0
+
+
+def test_the_agent_status_counts_the_stops_towards_people():
+    """Through the runtime: a plan made with a person 0.3 m ahead, then a pose; the command
+    drives nowhere and AgentStatus reports one stop (none before)."""
+    rt = AgentRuntime("r1", NavigatorParams(), lambda: 100.0, goal=(3.0, 0.0))
+    rt.on_pose(Pose2D(stamp=0.0, x=0.0, y=0.0, yaw=0.0))
+    n = 360
+    rt.on_scan(LaserScan(stamp=0.0, angle_min=-math.pi, angle_max=math.pi - 2 * math.pi / n,
+                         angle_increment=2 * math.pi / n, time_increment=0.0, scan_time=0.2,
+                         range_min=0.16, range_max=8.0,
+                         ranges=np.full(n, 3.0, dtype=np.float32)))
+    assert rt.status(Counter()).stops_towards_people == 0
+    # the same plan, with the person the runtime's tracker would confirm after a few scans
+    tracks = _tracks([(0.3 + 0.25 + R_BODY, 0.0)], [[0.0, 1.0]])
+    rt.navigator.on_scan(_open_scan(tracks), np.zeros(3), 0.0)
+    cmd, _ = rt.on_pose(Pose2D(stamp=0.05, x=0.0, y=0.0, yaw=0.0))
+    assert cmd.v == 0.0
+    assert rt.status(Counter()).stops_towards_people == 1

@@ -44,7 +44,8 @@ def test_tiny_suite_writes_both_files_with_every_column(tmp_path: Path, capsys) 
     keys = {"success_rate", "collisions", "at_fault", "makespan_s", "mean_time_to_goal_s",
             "mean_path_length_m", "mean_curvature", "min_clearance_m", "compute_ms_median",
             "compute_ms_p99", "runs", "reached_rate", "human_at_fault", "contract_violations",
-            "uncertified_motion_s", "escape_motion_s", "n_deadlocks", *CONTRACT_COLUMNS}
+            "uncertified_motion_s", "escape_motion_s", "n_deadlocks", "stops_towards_people",
+            *CONTRACT_COLUMNS}
     assert all(keys <= set(s) for s in doc["summary"])
     for s in doc["summary"]:
         assert sum(s[c] for c in CONTRACT_COLUMNS) == s["contract_violations"]

@@ -87,7 +87,9 @@ STRATEGIES: dict[type[Message], st.SearchStrategy[Message]] = {
         goal_x=optional, goal_y=optional, distance_to_goal=st.none() | nonneg, speed=nonneg,
         plans=st.integers(0, 2**40), compute_ms_median=nonneg, compute_ms_p99=nonneg,
         latency_ms_median=nonneg, latency_ms_p99=nonneg, deadline_misses=st.integers(0, 2**31),
-        rejected=st.dictionaries(st.text(max_size=20), st.integers(0, 2**31), max_size=6)),
+        rejected=st.dictionaries(st.text(max_size=20), st.integers(0, 2**31), max_size=6),
+        outside_disc_at_adoption=st.integers(0, 2**31), braking_commands=st.integers(0, 2**31),
+        stops_towards_people=st.integers(0, 2**31)),
     ProcessStatus: st.builds(
         ProcessStatus, stamp=stamps, process=ids, uptime_s=nonneg,
         received=counts, rejected=counts, published=counts),

@@ -137,15 +137,15 @@ CASES: list[tuple[Message, dict[str, object], str]] = [
                     distance_to_goal=2.5, speed=0.2, plans=40, compute_ms_median=0.5,
                     compute_ms_p99=1.0, latency_ms_median=2.0, latency_ms_p99=4.0,
                     deadline_misses=0, rejected={"wrong_type": 1, "invalid": 3},
-                    outside_disc_at_adoption=2, braking_commands=5),
+                    outside_disc_at_adoption=2, braking_commands=5, stops_towards_people=7),
         {"t": "insetnav/AgentStatus", "v": 1, "stamp": 9.0, "frame_id": "world",
          "robot_id": "r1", "state": "navigating", "goal_x": 1.0, "goal_y": None,
          "distance_to_goal": 2.5, "speed": 0.2, "plans": 40, "compute_ms_median": 0.5,
          "compute_ms_p99": 1.0, "latency_ms_median": 2.0, "latency_ms_p99": 4.0,
          "deadline_misses": 0, "rejected": {"invalid": 3, "wrong_type": 1},  # keys sorted
-         "outside_disc_at_adoption": 2, "braking_commands": 5},
+         "outside_disc_at_adoption": 2, "braking_commands": 5, "stops_towards_people": 7},
         (
-            "de0013a174b4696e7365746e61762f4167656e74537461747573a17601a57374616d70cb40220000"
+            "de0014a174b4696e7365746e61762f4167656e74537461747573a17601a57374616d70cb40220000"
             "00000000a86672616d655f6964a5776f726c64a8726f626f745f6964a27231a57374617465aa6e61"
             "7669676174696e67a6676f616c5f78cb3ff0000000000000a6676f616c5f79c0b064697374616e63"
             "655f746f5f676f616ccb4004000000000000a57370656564cb3fc999999999999aa5706c616e7328"
@@ -153,10 +153,10 @@ CASES: list[tuple[Message, dict[str, object], str]] = [
             "3939cb3ff0000000000000b16c6174656e63795f6d735f6d656469616ecb4000000000000000ae6c"
             "6174656e63795f6d735f703939cb4010000000000000af646561646c696e655f6d697373657300a8"
             "72656a656374656482a7696e76616c696403aa77726f6e675f7479706501"
-            # map16 of 19 entries (de0013); then fixstr 24 "outside_disc_at_adoption" 2 and
-            # fixstr 16 "braking_commands" 5
+            # map16 of 20 entries (de0014); then fixstr 24 "outside_disc_at_adoption" 2,
+            # fixstr 16 "braking_commands" 5 and fixstr 20 "stops_towards_people" 7
             "b86f7574736964655f6469" "73635f61745f61646f7074696f6e02b06272616b696e675f636f6d6d"
-            "616e647305"
+            "616e647305" "b473746f70735f746f77617264735f70656f706c6507"
         ),
     ),
     (
