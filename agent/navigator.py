@@ -29,6 +29,7 @@ from agent.params import NavigatorParams
 from agent.planner import Planner, PlanResult, validate_goal
 from agent.route.known import make_map_points, make_on_map
 from agent.route.observed import ObservedRoute, make_observed_route
+from agent.route.parked import make_parked_layer
 from agent.route.plan import Route, make_route
 from agent.scan import MeasurementSet, ScanInput, measurement_points
 
@@ -80,9 +81,13 @@ class Navigator:
         # the map's route; without a map, the route over the scans (None: neither)
         self._observed = make_observed_route(params.route, params.r_inflated,
                                              params.range_min, params.range_max)
+        map_route = None if self._observed is not None else make_route(params.route,
+                                                                          params.r_inflated)
         self._route: Route | ObservedRoute | None = (
-            self._observed if self._observed is not None
-            else make_route(params.route, params.r_inflated))
+            self._observed if self._observed is not None else map_route)
+        # robots parked on their goals, put on the map route (agent/route/parked.py)
+        self._parked = make_parked_layer(params.route, map_route, params.r_inflated,
+                                         params.range_min, params.range_max)
         self._on_map = make_on_map(params.route)  # returns on the map's walls: None, no map
         self._map_points = make_map_points(params.route)  # the map as obstacles: None, none
         self._target: np.ndarray | None = None  # what the planner aimed at last (world)
@@ -162,6 +167,8 @@ class Navigator:
         target, is_goal, to_go = self._goal, True, None
         if self._observed is not None:
             self._observed.observe(scan, pose, stamp)
+        if self._parked is not None:
+            self._parked.observe(scan, pose, stamp)
         if self._route is not None:
             step = self._route.update(pose[:2])
             if step.changed:

@@ -13,6 +13,9 @@ A return is static structure when it is finite, within ``[range_min, range_max]`
 flagged by perception as moving, unconfirmed or on a tracked body (a person or robot
 standing still is a body, not a wall). Without perception's flags every return is static:
 a body that leaves is cleared once enough scans have seen through where it stood.
+
+:class:`ParkedCells` keeps, for the map's route, where bodies have stood
+(agent/route/parked.py); this grid leaves them out.
 """
 
 from __future__ import annotations
@@ -27,8 +30,8 @@ from agent.route.params import RouteParams
 from agent.route.plan import Route, RouteTarget
 from agent.scan import ScanInput, beam_labels
 
-__all__ = ["ObservedGrid", "ObservedRoute", "beam_cells", "make_observed_route",
-           "static_returns", "window_origin"]
+__all__ = ["ObservedGrid", "ObservedRoute", "ParkedCells", "beam_cells", "beam_ends",
+           "make_observed_route", "static_returns", "window_origin"]
 
 #: beams traced at once: bounds the (beams, crossings) arrays of one batch
 _BEAM_BATCH = 512
@@ -96,11 +99,12 @@ def beam_cells(shape: tuple[int, int], origin: np.ndarray, ends: np.ndarray,
     return hit.reshape(shape), through.reshape(shape)
 
 
-def static_returns(scan: ScanInput) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Ranges (B,) m, beam angles (B,) rad in the scan frame and static (B,) bool: not
+def static_returns(scan: ScanInput
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Ranges (B,) m, beam angles (B,) rad in the scan frame, static (B,) bool: not
     flagged moving (by default, a non-zero velocity, as the planner reads it), unconfirmed
-    or on a body (:func:`agent.scan.beam_labels`). None for a malformed scan (the planner
-    rejects it right after)."""
+    or on a body (:func:`agent.scan.beam_labels`), and standing (B,) bool: on a body, not
+    moving and confirmed. None for a malformed scan (the planner rejects it right after)."""
     try:
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         if ranges.ndim != 1:
@@ -109,7 +113,7 @@ def static_returns(scan: ScanInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         _, moving, unconfirmed, bodies = beam_labels(scan, ranges.shape[0])
     except (TypeError, ValueError, InvalidScanError):
         return None
-    return ranges, angles, ~(moving | unconfirmed | bodies)
+    return ranges, angles, ~(moving | unconfirmed | bodies), bodies & ~moving & ~unconfirmed
 
 
 def window_origin(robot: np.ndarray, goal: np.ndarray, width: float,
@@ -121,6 +125,61 @@ def window_origin(robot: np.ndarray, goal: np.ndarray, width: float,
     centre = robot + np.clip(0.5 * (goal - robot), -0.25 * width, 0.25 * width)
     return (resolution * math.floor((centre[0] - 0.5 * width) / resolution),
             resolution * math.floor((centre[1] - 0.5 * width) / resolution))
+
+
+def beam_ends(pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, range_min: float,
+              range_max: float, clear_range: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The beams of one scan that say something: start (2,) and ends (U, 2) m world of the
+    used beams, used (B,) bool and returned (B,) bool (a finite return in ``[range_min,
+    range_max]`` ends its beam; a beam with no return, beyond range_max or +inf, sees
+    through up to ``clear_range`` m; NaN, -inf and too-close ranges say nothing). None when
+    no beam says anything."""
+    with np.errstate(invalid="ignore"):  # NaN ranges compare False: they say nothing
+        returned = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
+        no_return = ranges > range_max
+    used = returned | no_return
+    if not used.any():
+        return None
+    reach = np.where(returned, ranges, min(clear_range, range_max))[used]
+    world = angles[used] + pose[2]
+    start = np.asarray(pose[:2], dtype=np.float64)
+    ends = np.column_stack((start[0] + reach * np.cos(world), start[1] + reach * np.sin(world)))
+    return start, ends, used, returned
+
+
+class ParkedCells:
+    """Bodies parked in a grid (world frame, row 0 lowest y): per cell, the stamp (s) of the
+    first return of a standing body since a beam last saw through the cell; a cell marked
+    ``parked_s`` or longer before the newest scan is parked. A body that leaves is cleared
+    by the first scan that sees through where it stood."""
+
+    def __init__(self, shape: tuple[int, int], origin: tuple[float, float], resolution: float,
+                 parked_s: float) -> None:
+        self.origin = origin
+        self.resolution = resolution
+        self._parked_s = parked_s
+        self._since = np.full(shape, np.nan)
+        self._stamp = -math.inf  # of the newest scan
+
+    @property
+    def occupied(self) -> np.ndarray:
+        """(ny, nx) bool: the parked cells."""
+        with np.errstate(invalid="ignore"):  # NaN: no standing body there
+            return self._stamp - self._since >= self._parked_s
+
+    def update(self, start: np.ndarray, ends: np.ndarray, standing: np.ndarray,
+               stamp: float) -> None:
+        """One scan at ``stamp`` (s): beams from start (2,) to ends (U, 2) m world, standing
+        (U,) bool for a return on a standing body (:func:`beam_ends`)."""
+        if stamp < self._stamp:  # time went back (a replayed log): start over
+            self._since[:] = np.nan
+        self._stamp = stamp
+        offset = np.asarray(self.origin)
+        held, through = beam_cells(self._since.shape, (start - offset) / self.resolution,
+                                   (ends - offset) / self.resolution, standing)
+        self._since[through] = np.nan
+        self._since[held & np.isnan(self._since)] = stamp
 
 
 class ObservedGrid:
@@ -162,17 +221,10 @@ class ObservedGrid:
         range_max]`` ends its beam (and marks its cell when static); a beam with no return
         (beyond range_max, +inf) sees through up to ``clear_range`` m; the rest (NaN,
         -inf, too close) says nothing."""
-        with np.errstate(invalid="ignore"):  # NaN ranges compare False: they say nothing
-            returned = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
-            no_return = ranges > range_max
-        used = returned | no_return
-        if not used.any():
+        beams = beam_ends(pose, ranges, angles, range_min, range_max, clear_range)
+        if beams is None:
             return
-        reach = np.where(returned, ranges, min(clear_range, range_max))[used]
-        world = angles[used] + pose[2]
-        start = np.asarray(pose[:2], dtype=np.float64)
-        ends = np.column_stack((start[0] + reach * np.cos(world),
-                                start[1] + reach * np.sin(world)))
+        start, ends, used, returned = beams
         offset = np.asarray(self.origin)
         hit, through = beam_cells(self._evidence.shape, (start - offset) / self.resolution,
                                   (ends - offset) / self.resolution, (static & returned)[used])
@@ -241,7 +293,7 @@ class ObservedRoute:
             self._grid = ObservedGrid(
                 window_origin(pose[:2], self._goal, p.observe_window_m, p.observe_resolution_m),
                 self._cells, p.observe_resolution_m, p.observe_hit_gain, p.observe_evidence_max)
-        ranges, angles, static = beams
+        ranges, angles, static, _ = beams
         self._grid.update(pose, ranges, angles, static, self._range_min, self._range_max,
                           self._clear_range)
         due = (self._checked_at is None or stamp < self._checked_at

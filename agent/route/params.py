@@ -72,7 +72,10 @@ class RouteParams(BaseModel):
     ``[0, observe_evidence_max]``; a cell with evidence is occupied. Beams with no return
     see through up to ``observe_clear_range_m`` (None: ``range_max``). The route takes a
     changed grid at most every ``observe_replan_period_s``. With a map these keys do
-    nothing.
+    nothing but the last two: with a map, a body standing in the same cells for
+    ``observe_parked_s`` (a robot parked on its goal) is put on the map's route until a scan
+    sees through where it stood (None: never; agent/route/parked.py), at most every
+    ``observe_replan_period_s``.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -94,6 +97,7 @@ class RouteParams(BaseModel):
     observe_evidence_max: int = Field(20, ge=1, le=1000)
     observe_clear_range_m: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     observe_replan_period_s: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    observe_parked_s: float | None = Field(5.0, gt=0.0, allow_inf_nan=False)
 
     @field_validator("segments")
     @classmethod
