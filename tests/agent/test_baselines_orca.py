@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from agent_test_helpers import clearance_to_world, ray_cast
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
@@ -206,6 +206,8 @@ disc = st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.08, 0.3
 @settings(max_examples=40, deadline=None)
 @given(room, st.lists(disc, max_size=4), st.floats(-math.pi, math.pi),
        st.floats(0.0, 0.02), st.floats(0.3, 1.5), st.integers(0, 2**31 - 1))
+# a beam straight into a corner of the room, which the ray caster misses (+inf): a CI draw
+@example(walls=(0.3, 2.0, 1.0, 0.3), discs=[], yaw=0.0, noise=0.0, reach=1.0, seed=0)
 def test_static_segments_cover_the_structure_and_only_it(walls, discs, yaw, noise, reach,
                                                          seed) -> None:
     """On a scan of a random box room with discs (the discs' beams are bodies), with
@@ -238,7 +240,8 @@ def test_static_segments_cover_the_structure_and_only_it(walls, discs, yaw, nois
     nxt = (np.arange(BEAMS) + 1) % BEAMS
     with np.errstate(invalid="ignore"):  # beams with no return are at inf: never joinable
         joinable = static & static[nxt] & (np.linalg.norm(pts[nxt] - pts, axis=1) <= gap)
-    lonely = static & ~joinable & ~joinable[np.arange(BEAMS) - 1]
+    # a beam with no return is no point at all (a lone one would be at inf)
+    lonely = static & np.isfinite(ranges) & ~joinable & ~joinable[np.arange(BEAMS) - 1]
     chain = np.stack([pts[joinable], pts[nxt][joinable]], axis=1)
     w = np.linspace(0.0, 1.0, 11)[:, None, None]
     samples = ((1 - w) * seg[None, :, 0] + w * seg[None, :, 1]).reshape(-1, 2)

@@ -92,7 +92,8 @@ def test_swap8_lockstep_run_exits_zero_with_valid_metrics(tmp_path: Path):
         assert row["reached"] and row["path_length_m"] > 3.5  # at least the 4 m diameter, roughly
     assert metrics["min_clearance_m"] >= 0.0
     assert set(metrics["planner"]) == {"plans", "compute_ms_median", "compute_ms_p99",
-                                       "deadline_misses"}
+                                       "deadline_misses", "stops_towards_people"}
+    assert isinstance(metrics["planner"]["stops_towards_people"], int)
     assert (out / "logs" / "agent_r1.log").exists()
     # recorded by default, and the figures made from the recording
     assert (out / "run.mcap").stat().st_size > 100_000
