@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from agent_test_helpers import clearance_to_world, ray_cast
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from agent.baselines.params import DecoupledParams
@@ -64,18 +64,26 @@ def test_free_travel_matches_a_marched_disc(points, heading, half_width) -> None
 
 @settings(max_examples=100, deadline=None)
 @given(point, point, point, st.floats(0.0, 1.0))
+# a segment 6e-8 m long seen from 1 m: every sample is at the same float64 distance
+@example(pos=np.array([0.0, 1.0]), start=np.array([5.960464477539063e-08, 0.0]),
+         goal=np.array([0.0, 0.0]), ahead=0.0)
 def test_lookahead_is_beyond_the_closest_point_of_the_segment(pos, start, goal, ahead) -> None:
     target = lookahead_point(pos, start, goal, ahead)
     length = float(np.hypot(*(goal - start)))
     if length == 0.0:
         assert np.array_equal(target, goal)
         return
-    s = np.linspace(0.0, length, 20001)
-    samples = start + s[:, None] * (goal - start) / length
-    closest = s[np.argmin(np.hypot(*(samples - pos).T))]
-    # the target lies on the segment, at the closest point's arc length plus the lookahead
-    want = min(closest + ahead, length)
-    assert float(np.hypot(*(target - start))) == pytest.approx(want, abs=length / 20000 + 1e-9)
+    along = float(np.hypot(*(target - start)))
+    assert along <= length + 1e-12
+    if length >= 1e-6:
+        # below a micrometre the samples' distances to pos differ by less than float64
+        # resolves, and the brute force's argmin says nothing
+        s = np.linspace(0.0, length, 20001)
+        samples = start + s[:, None] * (goal - start) / length
+        closest = s[np.argmin(np.hypot(*(samples - pos).T))]
+        # the target lies on the segment, at the closest point's arc length plus the lookahead
+        want = min(closest + ahead, length)
+        assert along == pytest.approx(want, abs=length / 20000 + 1e-9)
     cross = (goal - start)[0] * (target - start)[1] - (goal - start)[1] * (target - start)[0]
     assert abs(cross) <= 1e-9 * max(1.0, length) ** 2
 
