@@ -31,8 +31,6 @@ class RuntimeStats:
     braking_commands: int = 0
     #: plans whose disc the robot had left by more than the margin at its first pose after
     outside_disc_at_adoption: int = 0
-    #: commands stopped by the policy's people rule (set from the policy at each status)
-    stops_towards_people: int = 0
 
     def __post_init__(self) -> None:
         self.compute_ms: deque[float] = deque(maxlen=_KEPT)
@@ -41,9 +39,11 @@ class RuntimeStats:
 
 def agent_status(stats: RuntimeStats, *, stamp: float, robot_id: str, state: str,
                  goal: tuple[float, float] | None, distance_to_goal: float | None,
-                 speed: float, rejected: Counter[str]) -> AgentStatus:
+                 speed: float, rejected: Counter[str],
+                 stops_towards_people: int = 0) -> AgentStatus:
     """The AgentStatus of a robot: its state and goal, the last command's ``speed`` (m/s),
-    the counters and timing percentiles of ``stats`` (ms) and the rejected inputs by reason."""
+    the counters and timing percentiles of ``stats`` (ms), the rejected inputs by reason and
+    the policy's count of commands its people rule stopped."""
     return AgentStatus(
         stamp=stamp, robot_id=robot_id, state=state,
         goal_x=None if goal is None else goal[0], goal_y=None if goal is None else goal[1],
@@ -55,7 +55,7 @@ def agent_status(stats: RuntimeStats, *, stamp: float, robot_id: str, state: str
         deadline_misses=stats.deadline_misses,
         outside_disc_at_adoption=stats.outside_disc_at_adoption,
         braking_commands=stats.braking_commands,
-        stops_towards_people=stats.stops_towards_people,
+        stops_towards_people=stops_towards_people,
         rejected=dict(rejected),
     )
 

@@ -402,10 +402,10 @@ class AgentRuntime:
     def status(self, rejected_on_wire: Counter[str]) -> AgentStatus:
         pose = self.poses.newest()
         distance = None
-        self.stats.stops_towards_people = self.navigator.stops_towards_people
         if pose is not None and self.goal is not None:
             distance = math.hypot(pose[0] - self.goal[0], pose[1] - self.goal[1])
         return agent_status(self.stats, stamp=self.poses.newest_stamp or 0.0,
                             robot_id=self.robot_id, state=self._state, goal=self.goal,
                             distance_to_goal=distance, speed=abs(self._last_cmd[0]),
-                            rejected=self.rejected + rejected_on_wire)
+                            rejected=self.rejected + rejected_on_wire,
+                            stops_towards_people=self.navigator.stops_towards_people)

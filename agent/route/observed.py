@@ -14,8 +14,8 @@ flagged by perception as moving, unconfirmed or on a tracked body (a person or r
 standing still is a body, not a wall). Without perception's flags every return is static:
 a body that leaves is cleared once enough scans have seen through where it stood.
 
-:class:`ParkedCells` keeps, for the map's route, where bodies have stood
-(agent/route/parked.py); this grid leaves them out.
+Bodies that stand still are put on the map's route instead (agent/route/parked.py); this
+grid leaves them out.
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from agent.route.params import RouteParams
 from agent.route.plan import Route, RouteTarget
 from agent.scan import ScanInput, beam_labels
 
-__all__ = ["ObservedGrid", "ObservedRoute", "ParkedCells", "beam_cells", "beam_ends",
-           "make_observed_route", "static_returns", "window_origin"]
+__all__ = ["ObservedGrid", "ObservedRoute", "beam_cells", "beam_ends", "make_observed_route",
+           "static_returns", "window_origin"]
 
 #: beams traced at once: bounds the (beams, crossings) arrays of one batch
 _BEAM_BATCH = 512
@@ -148,40 +148,6 @@ def beam_ends(pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, range_mi
     return start, ends, used, returned
 
 
-class ParkedCells:
-    """Bodies parked in a grid (world frame, row 0 lowest y): per cell, the stamp (s) of the
-    first return of a standing body since a beam last saw through the cell; a cell marked
-    ``parked_s`` or longer before the newest scan is parked. A body that leaves is cleared
-    by the first scan that sees through where it stood."""
-
-    def __init__(self, shape: tuple[int, int], origin: tuple[float, float], resolution: float,
-                 parked_s: float) -> None:
-        self.origin = origin
-        self.resolution = resolution
-        self._parked_s = parked_s
-        self._since = np.full(shape, np.nan)
-        self._stamp = -math.inf  # of the newest scan
-
-    @property
-    def occupied(self) -> np.ndarray:
-        """(ny, nx) bool: the parked cells."""
-        with np.errstate(invalid="ignore"):  # NaN: no standing body there
-            return self._stamp - self._since >= self._parked_s
-
-    def update(self, start: np.ndarray, ends: np.ndarray, standing: np.ndarray,
-               stamp: float) -> None:
-        """One scan at ``stamp`` (s): beams from start (2,) to ends (U, 2) m world, standing
-        (U,) bool for a return on a standing body (:func:`beam_ends`)."""
-        if stamp < self._stamp:  # time went back (a replayed log): start over
-            self._since[:] = np.nan
-        self._stamp = stamp
-        offset = np.asarray(self.origin)
-        held, through = beam_cells(self._since.shape, (start - offset) / self.resolution,
-                                   (ends - offset) / self.resolution, standing)
-        self._since[through] = np.nan
-        self._since[held & np.isnan(self._since)] = stamp
-
-
 class ObservedGrid:
     """Evidence of static structure per cell of a square window (world frame).
 
@@ -247,8 +213,7 @@ class ObservedRoute:
         self._clearance = clearance
         self._range_min = range_min
         self._range_max = range_max
-        self._clear_range = (range_max if params.observe_clear_range_m is None
-                             else params.observe_clear_range_m)
+        self._clear_range = params.clear_range(range_max)
         self._cells = max(1, math.ceil(params.observe_window_m / params.observe_resolution_m))
         self._grid: ObservedGrid | None = None
         self._route: Route | None = None
@@ -296,9 +261,7 @@ class ObservedRoute:
         ranges, angles, static, _ = beams
         self._grid.update(pose, ranges, angles, static, self._range_min, self._range_max,
                           self._clear_range)
-        due = (self._checked_at is None or stamp < self._checked_at
-               or stamp - self._checked_at >= p.observe_replan_period_s)
-        if not due:
+        if not p.replan_due(self._checked_at, stamp):
             return
         self._checked_at = stamp
         inflated = inflate_cells(self._grid.occupied, self._clearance, self._grid.resolution)

@@ -99,6 +99,18 @@ class RouteParams(BaseModel):
     observe_replan_period_s: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     observe_parked_s: float | None = Field(5.0, gt=0.0, allow_inf_nan=False)
 
+    def clear_range(self, range_max: float) -> float:
+        """m: how far a beam with no return sees through (``observe_clear_range_m``, else
+        ``range_max``)."""
+        return range_max if self.observe_clear_range_m is None else self.observe_clear_range_m
+
+    def replan_due(self, checked_at: float | None, stamp: float) -> bool:
+        """True when a grid built from scans may be handed to the route at ``stamp`` (s):
+        the first time, after time went back, or ``observe_replan_period_s`` after
+        ``checked_at``."""
+        return (checked_at is None or stamp < checked_at
+                or stamp - checked_at >= self.observe_replan_period_s)
+
     @field_validator("segments")
     @classmethod
     def _segments_have_length(cls, value: list[Segment]) -> list[Segment]:

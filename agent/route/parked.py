@@ -5,7 +5,7 @@ not move again, and the greedy rule walks the next robot into the pocket beside 
 it can stay for the rest of a run (deploy/docs/route.md, "Parked bodies"). As Nav2's
 costmap puts what the sensors see on top of the static map, this layer puts one thing on
 the map's grid: bodies that stood in the same cells for ``observe_parked_s``
-(:class:`agent.route.observed.ParkedCells`), grown by the route's clearance like the map's
+(:class:`ParkedCells`), grown by the route's clearance like the map's
 obstacles. The route replans over the merged grid at most every
 ``observe_replan_period_s``, and only when it changed; a body that leaves is gone from it
 at the first scan that sees through where it stood. The route still only chooses the
@@ -19,12 +19,46 @@ import math
 import numpy as np
 
 from agent.route.grid import OccupancyGrid, inflate_cells
-from agent.route.observed import ParkedCells, beam_ends, static_returns
+from agent.route.observed import beam_cells, beam_ends, static_returns
 from agent.route.params import RouteParams
 from agent.route.plan import Route
 from agent.scan import ScanInput
 
-__all__ = ["ParkedLayer", "make_parked_layer"]
+__all__ = ["ParkedCells", "ParkedLayer", "make_parked_layer"]
+
+
+class ParkedCells:
+    """Bodies parked in a grid (world frame, row 0 lowest y): per cell, the stamp (s) of the
+    first return of a standing body since a beam last saw through the cell; a cell marked
+    ``parked_s`` or longer before the newest scan is parked. A body that leaves is cleared
+    by the first scan that sees through where it stood."""
+
+    def __init__(self, shape: tuple[int, int], origin: tuple[float, float], resolution: float,
+                 parked_s: float) -> None:
+        self.origin = origin
+        self.resolution = resolution
+        self._parked_s = parked_s
+        self._since = np.full(shape, np.nan)
+        self._stamp = -math.inf  # of the newest scan
+
+    @property
+    def occupied(self) -> np.ndarray:
+        """(ny, nx) bool: the parked cells."""
+        with np.errstate(invalid="ignore"):  # NaN: no standing body there
+            return self._stamp - self._since >= self._parked_s
+
+    def update(self, start: np.ndarray, ends: np.ndarray, standing: np.ndarray,
+               stamp: float) -> None:
+        """One scan at ``stamp`` (s): beams from start (2,) to ends (U, 2) m world, standing
+        (U,) bool for a return on a standing body (:func:`beam_ends`)."""
+        if stamp < self._stamp:  # time went back (a replayed log): start over
+            self._since[:] = np.nan
+        self._stamp = stamp
+        offset = np.asarray(self.origin)
+        held, through = beam_cells(self._since.shape, (start - offset) / self.resolution,
+                                   (ends - offset) / self.resolution, standing)
+        self._since[through] = np.nan
+        self._since[held & np.isnan(self._since)] = stamp
 
 
 class ParkedLayer:
@@ -38,8 +72,7 @@ class ParkedLayer:
         self._clearance = clearance
         self._range_min = range_min
         self._range_max = range_max
-        self._clear_range = (range_max if params.observe_clear_range_m is None
-                             else params.observe_clear_range_m)
+        self._clear_range = params.clear_range(range_max)
         parked_s = math.inf if params.observe_parked_s is None else params.observe_parked_s
         self._cells = ParkedCells(self._base.shape, self._base.origin, self._base.resolution,
                                   parked_s)
@@ -63,9 +96,7 @@ class ParkedLayer:
         if ends is not None:
             start, tips, used, returned = ends
             self._cells.update(start, tips, (standing & returned)[used], stamp)
-        due = (self._checked_at is None or stamp < self._checked_at
-               or stamp - self._checked_at >= self._p.observe_replan_period_s)
-        if not due:
+        if not self._p.replan_due(self._checked_at, stamp):
             return
         self._checked_at = stamp
         merged = inflate_cells(self._cells.occupied, self._clearance, self._base.resolution)
