@@ -221,7 +221,12 @@ def to_base_frame(ranges: np.ndarray, angle_min: float, angle_increment: float,
         beta = np.concatenate([beta[-1:] - _TWO_PI, beta, beta[:1] + _TWO_PI])
         rho, px, py = (np.concatenate([v[-1:], v, v[:1]]) for v in (rho, px, py))
     j = np.searchsorted(beta, theta, side="right") - 1
-    inside = (j >= 0) & (j < beta.shape[0] - 1)
+    # a ray on the first or last beam to rounding is on the polyline (a mount yaw of a few
+    # ulp puts the seam's padded beam an ulp past the first ray)
+    last = beta.shape[0] - 1
+    j = np.where((j < 0) & (beta[0] - theta <= 1e-12), 0, j)
+    j = np.where((j == last) & (theta - beta[last] <= 1e-12), last - 1, j)
+    inside = (j >= 0) & (j < last)
     j = np.clip(j, 0, beta.shape[0] - 2)
     k = j + 1
     span = beta[k] - beta[j]

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
 
@@ -398,6 +398,9 @@ def _room_cast(ox: float, oy: float, angles: np.ndarray, half: tuple[float, floa
 @given(mx=st.floats(-0.08, 0.08), my=st.floats(-0.08, 0.08), myaw=st.floats(-math.pi, math.pi),
        bx=st.floats(-1.0, 1.0), by=st.floats(-1.0, 1.0), heading=st.floats(-math.pi, math.pi),
        n=st.sampled_from([360, 378, 385]))
+# a clean CI's draw: a mount yaw of one ulp put the seam's padded beam past the first ray
+@example(mx=0.0, my=-2.220446049250313e-16, myaw=-2.220446049250313e-16, bx=0.0, by=1.0,
+         heading=1.0, n=360)
 def test_base_frame_scan_matches_ray_casting_from_the_base_in_a_room(mx, my, myaw, bx, by,
                                                                       heading, n):
     half = (2.0, 1.5)
