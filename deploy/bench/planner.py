@@ -16,6 +16,10 @@ Two figures, labelled as they are measured:
   real scans of a crowded run: :data:`deploy.bench.scan_sequence.CROWDED` (swap16, seed 1,
   robots r1-r4, scans stamped in [7, 10) s, 60 scans), each timed scan replayed on the
   runtime state the run had and checked to give the run's plan. ``per_scan`` says what ran.
+* **whole per-scan among people** (``per_scan_people_ms_median``, ``_p99``,
+  ``per_scan_people``): the same on :data:`deploy.bench.scan_sequence.PEOPLE`
+  (hall_straight, seed 0, robots r1 r2 r4 r5, scans stamped in [10, 20) s, 200 scans), where
+  the look-ahead and the people rule run.
 
 * **whole per-scan by policy** (``per_scan_by_policy``): the same figure for each policy
   (invariant_set, decoupled, orca, dwa) on the same scans and poses; the run's own policy is
@@ -40,7 +44,7 @@ from agent.navigator import Navigator
 from agent.params import NavigatorParams, VelocityMode
 from agent.scan import ScanInput
 from deploy.bench.common import machine_info
-from deploy.bench.scan_sequence import CROWDED, ScanSequence, build_sequence, time_per_scan
+from deploy.bench.scan_sequence import CROWDED, PEOPLE, ScanSequence, build_sequence, time_per_scan
 from deploy.bench.suite_tables import POLICIES
 
 __all__ = ["BenchScene", "PerScan", "add_arguments", "baseline_static", "make_scene",
@@ -194,11 +198,14 @@ def run(args: argparse.Namespace) -> int:
     build_s = time.perf_counter() - built
     per_scan = per_scan_report(sequence, plans)
     by_policy = per_scan_by_policy(sequence, plans)
+    people = per_scan_report(build_sequence(PEOPLE), plans)
     m = machine_info()
     report = {"machine": m, "baseline_ms": base_ms, "plans": plans, "cases": rows,
               "per_scan_ms_median": per_scan.median_ms, "per_scan_ms_p99": per_scan.p99_ms,
               "per_scan": {**per_scan.info, "build_s": build_s},
-              "per_scan_by_policy": by_policy}
+              "per_scan_by_policy": by_policy,
+              "per_scan_people_ms_median": people.median_ms,
+              "per_scan_people_ms_p99": people.p99_ms, "per_scan_people": people.info}
     if args.json:
         print(json.dumps(report))
         return 0
@@ -218,6 +225,12 @@ def run(args: argparse.Namespace) -> int:
           f"{','.join(spec.robots)}, stamps [{spec.window_s[0]:g}, {spec.window_s[1]:g}) s; "
           f"built in {build_s:.1f} s): {per_scan.median_ms:.3f} ms median, "
           f"{per_scan.p99_ms:.3f} ms p99 over {per_scan.samples} scans")
+    ps = PEOPLE
+    print(f"whole per-scan among people: perception + planning (AgentRuntime.on_scan on "
+          f"{people.info['scans']} real scans of {ps.scenario} seed {ps.seed}, robots "
+          f"{','.join(ps.robots)}, stamps [{ps.window_s[0]:g}, {ps.window_s[1]:g}) s): "
+          f"{people.median_ms:.3f} ms median, {people.p99_ms:.3f} ms p99 over "
+          f"{people.samples} scans")
     print("whole per-scan by policy (the same scans and poses, each policy's own work):")
     for policy, row in by_policy.items():
         print(f"{policy:>15} {row['median_ms']:8.3f} ms median {row['p99_ms']:8.3f} ms p99 "

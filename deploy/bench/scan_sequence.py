@@ -48,7 +48,7 @@ from schemas.codec import decode, encode
 from schemas.messages import LaserScan, Message, PlanInfo, Pose2D, Twist2D
 from schemas.scenario import load_scenario
 
-__all__ = ["CROWDED", "Answer", "Recorded", "RobotStream", "ScanSequence", "SequenceSpec",
+__all__ = ["CROWDED", "PEOPLE", "Answer", "Recorded", "RobotStream", "ScanSequence", "SequenceSpec",
            "build_sequence", "close_answer", "replay", "same_answer", "time_per_scan"]
 
 M = TypeVar("M", bound=Message)
@@ -70,6 +70,12 @@ class SequenceSpec:
 
 CROWDED = SequenceSpec(scenario="swap16", seed=1, robots=("r1", "r2", "r3", "r4"),
                        window_s=(7.0, 10.0))
+
+#: the same work among people: ``hall_straight`` seed 0 (eight walkers crossing six robots'
+#: paths), four of the robots, scans stamped in [10, 20) s, while every robot crosses the
+#: walkers' lines (the look-ahead and the people rule at work); 200 scans
+PEOPLE = SequenceSpec(scenario="hall_straight", seed=0, robots=("r1", "r2", "r4", "r5"),
+                      window_s=(10.0, 20.0))
 
 
 @dataclass(frozen=True)

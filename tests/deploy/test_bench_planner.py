@@ -11,7 +11,7 @@ import pytest
 
 from agent.params import NavigatorParams
 from deploy.bench.planner import baseline_static, make_scene
-from deploy.bench.scan_sequence import CROWDED
+from deploy.bench.scan_sequence import CROWDED, PEOPLE
 from deploy.cli import main
 
 
@@ -45,6 +45,12 @@ def test_json_shape(capsys) -> None:
     assert list(by_policy) == ["invariant_set", "decoupled", "orca", "dwa"]
     for row in by_policy.values():
         assert row["samples"] == 60 and 0 < row["median_ms"] <= row["p99_ms"]
+    # the same work among people, one pass of its 200 scans
+    people = out["per_scan_people"]
+    assert people["scenario"] == PEOPLE.scenario and people["robots"] == list(PEOPLE.robots)
+    assert people["scans"] == people["samples"] == 200 and people["passes"] == 1
+    assert 0 < out["per_scan_people_ms_median"] <= out["per_scan_people_ms_p99"]
+    assert people["moving_beams_median"] > 10  # walkers perceived as moving
 
 
 def test_scene_has_the_requested_moving_fraction_and_baseline_is_the_static_rule() -> None:
@@ -71,4 +77,7 @@ def test_human_output_labels_both_figures(capsys) -> None:
     whole = next(line for line in out.splitlines()
                  if line.startswith("whole per-scan: perception + planning"))
     assert "AgentRuntime.on_scan" in whole and "swap16" in whole and "60 scans" in whole
+    people = next(line for line in out.splitlines()
+                  if line.startswith("whole per-scan among people"))
+    assert "hall_straight seed 0" in people and "200 scans" in people
     assert "load [" in out.splitlines()[0]
