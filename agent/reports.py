@@ -40,7 +40,7 @@ class RuntimeStats:
 def agent_status(stats: RuntimeStats, *, stamp: float, robot_id: str, state: str,
                  goal: tuple[float, float] | None, distance_to_goal: float | None,
                  speed: float, rejected: Counter[str],
-                 stops_towards_people: int = 0) -> AgentStatus:
+                 stops_towards_people: int) -> AgentStatus:
     """The AgentStatus of a robot: its state and goal, the last command's ``speed`` (m/s),
     the counters and timing percentiles of ``stats`` (ms), the rejected inputs by reason and
     the policy's count of commands its people rule stopped."""

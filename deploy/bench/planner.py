@@ -219,23 +219,29 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         print(f"{r['beams']:>6} {r['moving_fraction']:>6.1f} {r['mode']:>15} "
               f"{r['median_ms']:8.3f} {r['p90_ms']:8.3f} {r['p99_ms']:8.3f} {r['ratio']:6.2f}")
-    spec = sequence.spec
-    print(f"whole per-scan: perception + planning (AgentRuntime.on_scan on "
-          f"{sequence.window_scans()} real scans of {spec.scenario} seed {spec.seed}, robots "
-          f"{','.join(spec.robots)}, stamps [{spec.window_s[0]:g}, {spec.window_s[1]:g}) s; "
-          f"built in {build_s:.1f} s): {per_scan.median_ms:.3f} ms median, "
-          f"{per_scan.p99_ms:.3f} ms p99 over {per_scan.samples} scans")
-    ps = PEOPLE
-    print(f"whole per-scan among people: perception + planning (AgentRuntime.on_scan on "
-          f"{people.info['scans']} real scans of {ps.scenario} seed {ps.seed}, robots "
-          f"{','.join(ps.robots)}, stamps [{ps.window_s[0]:g}, {ps.window_s[1]:g}) s): "
-          f"{people.median_ms:.3f} ms median, {people.p99_ms:.3f} ms p99 over "
-          f"{people.samples} scans")
+    print(f"whole per-scan: perception + planning ({_timed_on(per_scan)}; "
+          f"built in {build_s:.1f} s): {_figure(per_scan)}")
+    print(f"whole per-scan among people: perception + planning ({_timed_on(people)}): "
+          f"{_figure(people)}")
     print("whole per-scan by policy (the same scans and poses, each policy's own work):")
     for policy, row in by_policy.items():
         print(f"{policy:>15} {row['median_ms']:8.3f} ms median {row['p99_ms']:8.3f} ms p99 "
               f"({row['samples']} scans)")
     return 0
+
+
+def _timed_on(report: PerScan) -> str:
+    """What a per-scan figure timed, from its ``info``."""
+    i = report.info
+    window = i["window_s"]
+    return (f"AgentRuntime.on_scan on {i['scans']} real scans of {i['scenario']} seed "
+            f"{i['seed']}, robots {','.join(i['robots'])}, stamps [{window[0]:g}, "
+            f"{window[1]:g}) s")
+
+
+def _figure(report: PerScan) -> str:
+    return (f"{report.median_ms:.3f} ms median, {report.p99_ms:.3f} ms p99 over "
+            f"{report.samples} scans")
 
 
 def per_scan_by_policy(sequence: ScanSequence, samples: int) -> dict[str, dict[str, float]]:
