@@ -37,6 +37,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,9 +48,8 @@ from deploy.bench.common import machine_info
 from deploy.bench.scan_sequence import CROWDED, PEOPLE, ScanSequence, build_sequence, time_per_scan
 from deploy.bench.suite_tables import POLICIES
 
-__all__ = ["BenchScene", "PerScan", "add_arguments", "baseline_static", "make_scene",
-           "per_scan_by_policy",
-           "per_scan_report", "run", "time_calls"]
+__all__ = ["BenchScene", "PerScan", "add_arguments", "baseline_static", "make_scene", "measure",
+           "per_scan_by_policy", "per_scan_report", "render_text", "run", "time_calls"]
 
 _BEAMS = (64, 360, 720, 1440)
 _FRACTIONS = (0.0, 0.2)
@@ -172,8 +172,16 @@ def per_scan_report(sequence: ScanSequence, samples: int) -> PerScan:
 
 
 def run(args: argparse.Namespace) -> int:
-    plans, warmup = args.plans, max(10, args.plans // 10)
-    beams_list = tuple(args.beams) if args.beams else _BEAMS
+    report = measure(args.plans, tuple(args.beams) if args.beams else _BEAMS)
+    print(json.dumps(report) if args.json else render_text(report))
+    return 0
+
+
+def measure(plans: int, beams_list: tuple[int, ...]) -> dict[str, Any]:
+    """Every figure of the bench, as the ``--json`` object: ``plans`` timed calls per
+    planner-only case (and at least that many scans per whole per-scan figure) at each of
+    ``beams_list`` beams."""
+    warmup = max(10, plans // 10)
     params = NavigatorParams()
     rng = np.random.default_rng(0)
     base = make_scene(360, 0.0, rng).scan
@@ -199,35 +207,44 @@ def run(args: argparse.Namespace) -> int:
     per_scan = per_scan_report(sequence, plans)
     by_policy = per_scan_by_policy(sequence, plans)
     people = per_scan_report(build_sequence(PEOPLE), plans)
-    m = machine_info()
-    report = {"machine": m, "baseline_ms": base_ms, "plans": plans, "cases": rows,
-              "per_scan_ms_median": per_scan.median_ms, "per_scan_ms_p99": per_scan.p99_ms,
-              "per_scan": {**per_scan.info, "build_s": build_s},
-              "per_scan_by_policy": by_policy,
-              "per_scan_people_ms_median": people.median_ms,
-              "per_scan_people_ms_p99": people.p99_ms, "per_scan_people": people.info}
-    if args.json:
-        print(json.dumps(report))
-        return 0
-    print(f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, numpy {m['numpy']}, "
-          f"load {m.get('loadavg')}")
-    print(f"baseline (static rule, 360 x 361, float64 broadcast): {base_ms:.3f} ms median")
-    print("planner-only (Navigator.on_scan + on_pose on a synthetic room, perfect per-beam "
-          "velocities, no perception):")
-    print(f"{'beams':>6} {'moving':>6} {'mode':>15} {'median':>8} {'p90':>8} {'p99':>8} "
-          f"{'ratio':>6}   (ms, {plans} plans)")
-    for r in rows:
-        print(f"{r['beams']:>6} {r['moving_fraction']:>6.1f} {r['mode']:>15} "
-              f"{r['median_ms']:8.3f} {r['p90_ms']:8.3f} {r['p99_ms']:8.3f} {r['ratio']:6.2f}")
-    print(f"whole per-scan: perception + planning ({_timed_on(per_scan)}; "
-          f"built in {build_s:.1f} s): {_figure(per_scan)}")
-    print(f"whole per-scan among people: perception + planning ({_timed_on(people)}): "
-          f"{_figure(people)}")
-    print("whole per-scan by policy (the same scans and poses, each policy's own work):")
-    for policy, row in by_policy.items():
-        print(f"{policy:>15} {row['median_ms']:8.3f} ms median {row['p99_ms']:8.3f} ms p99 "
-              f"({row['samples']} scans)")
-    return 0
+    return {"machine": machine_info(), "baseline_ms": base_ms, "plans": plans, "cases": rows,
+            "per_scan_ms_median": per_scan.median_ms, "per_scan_ms_p99": per_scan.p99_ms,
+            "per_scan": {**per_scan.info, "build_s": build_s},
+            "per_scan_by_policy": by_policy,
+            "per_scan_people_ms_median": people.median_ms,
+            "per_scan_people_ms_p99": people.p99_ms, "per_scan_people": people.info}
+
+
+def render_text(report: dict[str, Any]) -> str:
+    """The human form of :func:`measure`'s object, every line labelled with what it timed."""
+    m, plans = report["machine"], report["plans"]
+    per_scan = PerScan(report["per_scan_ms_median"], report["per_scan_ms_p99"],
+                       report["per_scan"]["samples"], report["per_scan"])
+    people = PerScan(report["per_scan_people_ms_median"], report["per_scan_people_ms_p99"],
+                     report["per_scan_people"]["samples"], report["per_scan_people"])
+    lines = [
+        f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, numpy {m['numpy']}, "
+        f"load {m.get('loadavg')}",
+        f"baseline (static rule, 360 x 361, float64 broadcast): "
+        f"{report['baseline_ms']:.3f} ms median",
+        "planner-only (Navigator.on_scan + on_pose on a synthetic room, perfect per-beam "
+        "velocities, no perception):",
+        f"{'beams':>6} {'moving':>6} {'mode':>15} {'median':>8} {'p90':>8} {'p99':>8} "
+        f"{'ratio':>6}   (ms, {plans} plans)",
+    ]
+    lines += [f"{r['beams']:>6} {r['moving_fraction']:>6.1f} {r['mode']:>15} "
+              f"{r['median_ms']:8.3f} {r['p90_ms']:8.3f} {r['p99_ms']:8.3f} {r['ratio']:6.2f}"
+              for r in report["cases"]]
+    lines += [
+        f"whole per-scan: perception + planning ({_timed_on(per_scan)}; "
+        f"built in {report['per_scan']['build_s']:.1f} s): {_figure(per_scan)}",
+        f"whole per-scan among people: perception + planning ({_timed_on(people)}): "
+        f"{_figure(people)}",
+        "whole per-scan by policy (the same scans and poses, each policy's own work):",
+    ]
+    lines += [f"{policy:>15} {row['median_ms']:8.3f} ms median {row['p99_ms']:8.3f} ms p99 "
+              f"({row['samples']} scans)" for policy, row in report["per_scan_by_policy"].items()]
+    return "\n".join(lines)
 
 
 def _timed_on(report: PerScan) -> str:

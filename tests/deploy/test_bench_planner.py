@@ -1,5 +1,6 @@
-"""insetnav bench planner: a quick run with tiny counts; checks the JSON shape and that the
-whole per-scan figure is measured on the crowded sequence, not exact timings."""
+"""insetnav bench planner: one quick measurement with tiny counts, shown both ways (the
+CLI's JSON and its text); checks the JSON shape and that the whole per-scan figure is
+measured on the crowded sequence, not exact timings."""
 
 from __future__ import annotations
 
@@ -10,14 +11,38 @@ import numpy as np
 import pytest
 
 from agent.params import NavigatorParams
+from deploy.bench import planner
 from deploy.bench.planner import baseline_static, make_scene
 from deploy.bench.scan_sequence import CROWDED, PEOPLE
 from deploy.cli import main
 
 
-def test_json_shape(capsys) -> None:
-    assert main(["bench", "planner", "--json", "--plans", "3", "--beams", "64"]) == 0
-    out = json.loads(capsys.readouterr().out)
+@pytest.fixture(scope="module")
+def measured() -> dict:
+    """One measurement (the two sequences take most of a minute to build on a loaded
+    machine), the way the CLI asks for it with ``--plans 3 --beams 64``."""
+    return planner.measure(3, (64,))
+
+
+@pytest.fixture
+def cli_output(measured, monkeypatch, capsys):
+    """The CLI's output for ``args`` with :func:`planner.measure` answering from the
+    module's one measurement (after checking it is asked for the same thing)."""
+    def fake(plans: int, beams: tuple[int, ...]) -> dict:
+        assert (plans, beams) == (3, (64,))
+        return measured
+
+    monkeypatch.setattr(planner, "measure", fake)
+
+    def run(*args: str) -> str:
+        assert main(["bench", "planner", "--plans", "3", "--beams", "64", *args]) == 0
+        return capsys.readouterr().out
+    return run
+
+
+def test_json_shape(cli_output, measured) -> None:
+    out = json.loads(cli_output("--json"))
+    assert out == json.loads(json.dumps(measured))
     assert {"machine", "baseline_ms", "cases"} <= set(out)
     assert {"cpu", "cores", "numpy", "platform"} <= set(out["machine"])
     assert out["baseline_ms"] > 0
@@ -69,11 +94,10 @@ def test_bad_bench_option_exits_2(capsys) -> None:
     assert main(["bench", "planner", "--plans", "0"]) == 2
 
 
-def test_human_output_labels_both_figures(capsys) -> None:
-    assert main(["bench", "planner", "--plans", "3", "--beams", "64"]) == 0
-    out = capsys.readouterr().out
-    planner = next(line for line in out.splitlines() if line.startswith("planner-only"))
-    assert "no perception" in planner and "perfect per-beam velocities" in planner
+def test_human_output_labels_both_figures(cli_output) -> None:
+    out = cli_output()
+    only = next(line for line in out.splitlines() if line.startswith("planner-only"))
+    assert "no perception" in only and "perfect per-beam velocities" in only
     whole = next(line for line in out.splitlines()
                  if line.startswith("whole per-scan: perception + planning"))
     assert "AgentRuntime.on_scan" in whole and "swap16" in whole and "60 scans" in whole
