@@ -12,6 +12,14 @@ Given ``v_max``, the speed is saturated: ``|v| = min(K1 tanh(K0 R), v_max)``, so
 exceed ``v_max`` (full speed from a shorter R on). The drift term uses the saturated speed,
 so ``psi'`` is unchanged, ``R' = -min(K1 tanh(K0 R), v_max) |cos psi| <= 0`` and
 ``|omega| <= K2 sqrt(pi/2) + K1 K0`` still (``min(K1 tanh(K0 R), v_max)/R <= K1 K0``).
+
+With an approach gain ``K_a`` (1/s, 0: the law above) the speed rises where the heading
+allows it: ``S = min(v_max, max(K1 tanh(K0 R), min(K_a R, K1 tanh(K0 R) / |sin psi|)))``.
+The speed across the line to W, ``S |sin psi|``, stays within ``K1 tanh(K0 R)``, so the
+drift term ``(S/R) sin psi`` and with it the omega bound are those of the law above;
+``R' = -S |cos psi| <= 0`` still, and the robot driving straight at W keeps ``v_max`` until
+``R = v_max / K_a`` and then closes in as ``exp(-K_a t)``, never overshooting a held
+command shorter than ``1 / K_a``.
 """
 
 from __future__ import annotations
@@ -86,11 +94,17 @@ def _check_gains(
             )
 
 
+def _check_approach_gain(approach_gain: float) -> None:
+    if not (math.isfinite(approach_gain) and approach_gain >= 0.0):
+        raise InvalidParamsError(f"approach_gain must be finite and >= 0, got {approach_gain}")
+
+
 def make_fleet_controller(
     k1: float,
     k2: float,
     *,
     k0: float = 1.0,
+    approach_gain: float = 0.0,
     forward_only: bool = False,
     v_max: float | None = None,
     w_max: float | None = None,
@@ -99,9 +113,11 @@ def make_fleet_controller(
 
     The returned function takes poses (K, 3) [x, y, yaw] (m, m, rad), waypoints
     (K, 2) (m), reverse (K,) bool latches, and returns (v (K,) m/s, omega (K,) rad/s);
-    ``|v| <= v_max`` when given (the saturation of the module docstring).
+    ``|v| <= v_max`` when given (the saturation of the module docstring); approach_gain
+    (1/s): ``K_a`` of the module docstring (0: the speed depends on R alone).
     """
     _check_gains(k1, k2, k0, forward_only, v_max, w_max)
+    _check_approach_gain(approach_gain)
     v_sat = math.inf if v_max is None else v_max
 
     def control(
@@ -123,13 +139,21 @@ def make_fleet_controller(
         else:
             sigma = np.where(rev, psi, psi - sgn_psi * np.pi)
             drive = -np.sign(cos_psi)
-        speed = np.minimum(k1 * np.tanh(k0 * r), v_sat)
-        # (v/R) sin psi, written with tanh(k0 R)/R so that R = 0 is regular
+        sin_psi = np.sin(psi)
+        # S / R, written with tanh(k0 R)/R so that R = 0 is regular
         safe = np.where(r > 1e-8, r, 1.0)
         speed_over_r = np.minimum(k1 * _tanh_over_r(r, k0), np.where(r > 1e-8, v_sat / safe,
                                                                       np.inf))
+        speed = np.minimum(k1 * np.tanh(k0 * r), v_sat)
+        if approach_gain > 0.0:
+            # the speed across the line to W stays k1 tanh(k0 R): divide it by |sin psi|
+            across = k1 * _tanh_over_r(r, k0)
+            along = np.minimum(approach_gain, across / np.maximum(np.abs(sin_psi), 1e-300))
+            speed_over_r = np.minimum(np.maximum(speed_over_r, along),
+                                      np.where(r > 1e-8, v_sat / safe, np.inf))
+            speed = np.maximum(speed, np.minimum(speed_over_r * r, v_sat))
         omega = -k2 * np.sqrt(np.abs(sigma)) * np.sign(sigma) + (
-            speed_over_r * drive * np.sin(psi)
+            speed_over_r * drive * sin_psi
         )
         return speed * drive, omega
 
@@ -141,6 +165,7 @@ def make_controller(
     k2: float,
     *,
     k0: float = 1.0,
+    approach_gain: float = 0.0,
     forward_only: bool = False,
     v_max: float | None = None,
     w_max: float | None = None,
@@ -151,6 +176,7 @@ def make_controller(
     reverse latch to ``(v m/s, omega rad/s)``.
     """
     _check_gains(k1, k2, k0, forward_only, v_max, w_max)
+    _check_approach_gain(approach_gain)
     v_sat = math.inf if v_max is None else v_max
 
     # scalar twin of make_fleet_controller's law: numpy's per-call overhead dominates
@@ -168,10 +194,18 @@ def make_controller(
         else:
             sigma = psi if reverse else psi - sgn_psi * math.pi
             drive = -1.0 if cos_psi > 0.0 else (1.0 if cos_psi < 0.0 else 0.0)
+        sin_psi = math.sin(psi)
         speed = min(k1 * math.tanh(k0 * r), v_sat)
         speed_over_r = min(k1 * (math.tanh(k0 * r) / r), v_sat / r) if r > 1e-8 else k1 * k0
+        if approach_gain > 0.0 and r > 1e-8:
+            # the speed across the line to W stays k1 tanh(k0 R): divide it by |sin psi|
+            across = k1 * (math.tanh(k0 * r) / r)
+            along = (approach_gain if sin_psi == 0.0
+                     else min(approach_gain, across / abs(sin_psi)))
+            speed_over_r = min(max(speed_over_r, along), v_sat / r)
+            speed = max(speed, min(speed_over_r * r, v_sat))
         sgn_sigma = 1.0 if sigma > 0.0 else (-1.0 if sigma < 0.0 else 0.0)
-        omega = -k2 * math.sqrt(abs(sigma)) * sgn_sigma + speed_over_r * drive * math.sin(psi)
+        omega = -k2 * math.sqrt(abs(sigma)) * sgn_sigma + speed_over_r * drive * sin_psi
         return speed * drive, omega
 
     return control

@@ -96,6 +96,14 @@ class Navigator:
             k1, k2, k0=params.k0, forward_only=params.forward_only, v_max=params.v_max,
             w_max=params.w_max
         )
+        # once W is the goal itself: full speed on the line to it (agent/controller.py's
+        # approach gain). Only there: between robots, a short W driven at full speed makes the
+        # robot harder to predict for the others (swap8, 10 seeds: 192 bodies entering a
+        # certified disc against 34; deploy/docs/comparison.md, "The final approach")
+        self._approach_control = make_controller(
+            k1, k2, k0=params.k0, approach_gain=params.approach,
+            forward_only=params.forward_only, v_max=params.v_max, w_max=params.w_max
+        )
         # m: a W this close behind the robot is not reversed to. Within the sensing error
         # (range noise and pose error, agent/margin.py) positions cannot be told apart, and a
         # robot that drove past a short W during the plan's latency only creeps back on noise
@@ -254,7 +262,8 @@ class Navigator:
             self._reverse = choose_reverse(p, self._w, self._p.forward_only)
         if self._reverse and math.hypot(p[0] - self._w[0], p[1] - self._w[1]) <= self._dead_band:
             return 0.0, 0.0
-        v, omega = self._control(p, self._w, self._reverse)
+        control = self._approach_control if self._latched_goal else self._control
+        v, omega = control(p, self._w, self._reverse)
         if stamp is not None and drives_towards(p, v, stamp, self._people, self._p.r_body):
             # v = 0 keeps dR/dt = 0: the robot stays in its disc while it turns
             self.stops_towards_people += 1

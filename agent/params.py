@@ -78,6 +78,12 @@ class NavigatorParams(BaseModel):
     #: 8/8 in all three runs, no contact; the first sweep (older code) had 3 pin a robot in
     #: both crossing runs, which no longer happens
     k0: float = Field(3.0, gt=0.0, allow_inf_nan=False)
+    #: 1/s: how fast the robot closes in on its goal once W is the goal itself, heading at
+    #: it (agent/controller.py; the speed across the line to W keeps the K0 law, so the
+    #: omega bound is unchanged); None derives it from the drive, a_max / (2 v_max); 0: the
+    #: speed depends on R alone, as in the paper. The derived gain took paper4 from 23.3 s
+    #: to 21.3 s over 10 seeds (deploy/docs/comparison.md, "The final approach")
+    approach_gain: float | None = Field(None, ge=0.0, allow_inf_nan=False)
     forward_only: bool = False
     range_min: float = Field(0.16, ge=0.0, allow_inf_nan=False)
     range_max: float = Field(8.0, gt=0.0, allow_inf_nan=False)
@@ -177,6 +183,15 @@ class NavigatorParams(BaseModel):
         if self.horizon_s is not None:
             return self.horizon_s
         return 1.0 / self.scan_rate_hz + self.latency_s
+
+    @property
+    def approach(self) -> float:
+        """K_a (1/s): approach_gain if set, else a_max / (2 v_max): at the speed's corner
+        (R = v_max / K_a) the deceleration is half the drive's, and a command held for less
+        than 1 / K_a (0.18 s with the defaults) never drives past W."""
+        if self.approach_gain is not None:
+            return self.approach_gain
+        return self.a_max / (2.0 * self.v_max)
 
     @property
     def braking_s(self) -> float:

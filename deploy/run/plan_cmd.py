@@ -124,7 +124,7 @@ def plan_report(result: PlanResult, params: NavigatorParams) -> dict[str, Any]:
                    "certified_horizon_s": params.certified_horizon,
                    "r_inflated": params.r_inflated, "clearance_radius": params.clearance_radius,
                    "margin_budget": params.margin_budget.as_dict(),
-                   "gains": list(params.gains())},
+                   "gains": list(params.gains()), "approach_gain_used": params.approach},
     }
 
 

@@ -42,16 +42,19 @@ def _sigma(x, w, rev, forward_only):
     return np.where(rev & (not forward_only), psi, psi - sg * np.pi)
 
 
-@pytest.mark.parametrize(("k1_per_v_max", "k0"),
-                         [(1.0, 1.0), (1.0, 3.0), (1.0, 6.0), (2.0, 1.5), (4.0, 0.75)])
+@pytest.mark.parametrize(("k1_per_v_max", "k0", "approach_gain"),
+                         [(1.0, 1.0, 0.0), (1.0, 3.0, 0.0), (1.0, 6.0, 0.0), (2.0, 1.5, 0.0),
+                          (4.0, 0.75, 0.0), (1.0, 3.0, None), (1.0, 1.0, 40.0)])
 @pytest.mark.parametrize("forward_only", [False, True])
 def test_bounds_monotone_R_and_finite_time_sigma(forward_only: bool, k1_per_v_max: float,
-                                                 k0: float) -> None:
-    """K1 > v_max saturates the speed at v_max; the bounds and R' <= 0 hold all the same."""
-    p = NavigatorParams(forward_only=forward_only, k0=k0, k1=k1_per_v_max * 0.22)
+                                                 k0: float, approach_gain: float | None) -> None:
+    """K1 > v_max saturates the speed at v_max, an approach gain speeds the robot up along
+    the line to W; the bounds and R' <= 0 hold all the same."""
+    p = NavigatorParams(forward_only=forward_only, k0=k0, k1=k1_per_v_max * 0.22,
+                        approach_gain=approach_gain)
     k1, k2 = p.gains()
-    ctrl = make_fleet_controller(k1, k2, k0=k0, forward_only=forward_only, v_max=p.v_max,
-                                 w_max=p.w_max)
+    ctrl = make_fleet_controller(k1, k2, k0=k0, approach_gain=p.approach,
+                                 forward_only=forward_only, v_max=p.v_max, w_max=p.w_max)
     rng = np.random.default_rng(3)
     x = _starts(300, rng)
     w = np.zeros((300, 2))
@@ -133,6 +136,56 @@ def test_speed_saturates_at_v_max() -> None:
     assert sat(pose, w, True) == (float(fv[0]), float(fom[0]))
 
 
+def test_approach_gain_speeds_up_along_the_line_and_not_across() -> None:
+    """With K_a, at random poses (brute force against the formula): the speed is
+    min(v_max, max(K1 tanh(K0 R), min(K_a R, K1 tanh(K0 R) / |sin psi|))), never below the
+    law without it, its component across the line to W never above K1 tanh(K0 R); heading
+    at W it is min(v_max, K_a R); the scalar law and the fleet's agree."""
+    k1, k2, k0, ka, v_max = 0.22, 1.7393, 3.0, 5.68, 0.22
+    fast = make_controller(k1, k2, k0=k0, approach_gain=ka, v_max=v_max, w_max=2.84)
+    plain = make_controller(k1, k2, k0=k0, v_max=v_max, w_max=2.84)
+    fleet = make_fleet_controller(k1, k2, k0=k0, approach_gain=ka, v_max=v_max, w_max=2.84)
+    rng = np.random.default_rng(11)
+    poses = _starts(2000, rng)
+    rev = np.array([choose_reverse(s, np.zeros(2), False) for s in poses])
+    fv, fom = fleet(poses, np.zeros((2000, 2)), rev)
+    for pose, rv, v_f, om_f in zip(poses, rev, fv, fom, strict=True):
+        v, om = fast(pose, np.zeros(2), bool(rv))
+        assert v == pytest.approx(float(v_f), rel=1e-12, abs=1e-15)
+        assert om == pytest.approx(float(om_f), rel=1e-12, abs=1e-12)
+        r = math.hypot(pose[0], pose[1])
+        psi = wrap_angle(pose[2] - math.atan2(pose[1], pose[0]))
+        across = k1 * math.tanh(k0 * r)
+        sin = abs(math.sin(psi))
+        want = min(v_max, max(across, min(ka * r, across / sin if sin > 0.0 else math.inf)))
+        assert abs(v) == pytest.approx(want, rel=1e-9) or (v == 0.0 and math.cos(psi) == 0.0)
+        assert abs(v) >= abs(plain(pose, np.zeros(2), bool(rv))[0]) - 1e-15
+        assert abs(v) * sin <= across * (1 + 1e-12) + 1e-15
+        assert abs(om) <= 2.84 + 1e-9
+    for r in (0.005, 0.02, 0.0387, 0.1, 1.0):
+        v, om = fast(np.array([r, 0.0, math.pi]), np.zeros(2), False)  # heading at W
+        assert v == pytest.approx(min(v_max, ka * r), rel=1e-12) and abs(om) < 1e-12
+
+
+@pytest.mark.parametrize("period_s", [0.01, 0.05, 0.17])
+def test_approach_gain_never_drives_past_w_within_a_held_command(period_s: float) -> None:
+    """Commands held for less than 1 / K_a (the sim and the lab hold each for one pose
+    period): heading at W from 1 m, R falls at every command, stays positive, and the
+    robot arrives within 1 mm of W."""
+    ka = 5.68
+    ctrl = make_controller(0.22, 1.7393, k0=3.0, approach_gain=ka, v_max=0.22, w_max=2.84)
+    pose = np.array([1.0, 0.0, math.pi])
+    r_prev = 1.0
+    for _ in range(int(6.0 / period_s)):
+        v, _ = ctrl(pose, np.zeros(2), False)  # on the line to W: the heading stays
+        pose = pose + period_s * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), 0.0])
+        assert 0.0 < pose[0] < r_prev
+        r_prev = float(pose[0])
+        if r_prev < 1e-4:
+            break
+    assert pose[0] < 1e-3
+
+
 def test_choose_reverse_latch() -> None:
     w = np.zeros(2)
     assert choose_reverse(np.array([1.0, 0.0, 0.0]), w, False)  # faced away
@@ -144,7 +197,8 @@ def test_choose_reverse_latch() -> None:
     ("k1", "k2", "kw"),
     [(0.3, 1.0, {"v_max": 0.0}), (0.22, 2.2, {"w_max": 2.84}), (0.0, 1.0, {}),
      (0.1, float("nan"), {}), (0.22, 1.5, {"w_max": 2.84, "forward_only": True}),
-     (0.22, 2.0, {"w_max": 2.84, "k0": 4.0}), (0.22, 1.0, {"k0": 0.0})],
+     (0.22, 2.0, {"w_max": 2.84, "k0": 4.0}), (0.22, 1.0, {"k0": 0.0}),
+     (0.22, 1.0, {"approach_gain": -1.0}), (0.22, 1.0, {"approach_gain": math.inf})],
 )
 def test_gains_checked_against_limits(k1, k2, kw) -> None:
     with pytest.raises(InvalidParamsError):

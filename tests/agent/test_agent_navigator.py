@@ -127,3 +127,22 @@ def test_a_waypoint_overshot_by_less_than_the_sensing_error_is_not_reversed_to()
         assert (v != 0.0) == moves, (offset, v)
         if moves:
             assert (v < 0.0) == (offset > 0.0)  # past W: back to it; short of it: on
+
+
+def test_the_approach_gain_drives_the_final_approach_only() -> None:
+    """Heading at W 0.2 m ahead: the goal itself (latched) is driven at v_max (K_a R with
+    the derived K_a = a_max / (2 v_max) is above v_max there), a way point short of a goal
+    beyond reach at the K0 law's K1 tanh(K0 R), and so is the goal with approach_gain 0."""
+    for gain, goal, want in ((None, 0.2, 0.22), (None, 8.0, None), (0.0, 0.2, None)):
+        p = NavigatorParams(approach_gain=gain)
+        assert p.approach == (p.a_max / (2 * p.v_max) if gain is None else 0.0)
+        nav = Navigator(p)
+        nav.set_goal(np.array([goal, 0.0]))
+        res = nav.on_scan(ScanInput(np.full(72, 5.0), -np.pi, np.pi / 36), np.zeros(3), 0.0)
+        assert res.status == ("latched" if goal < 1.0 else "ok")
+        w = nav.waypoint_world
+        pose = np.array([w[0] - 0.2, w[1], 0.0])  # 0.2 m short of W, heading at it
+        v, _ = nav.on_pose(pose)
+        k1, _ = p.gains()
+        expect = want if want is not None else k1 * np.tanh(p.k0 * 0.2)
+        assert v == pytest.approx(expect, rel=1e-9), (gain, goal, v)

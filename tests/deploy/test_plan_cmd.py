@@ -54,6 +54,9 @@ def test_json_output_matches_planner(tmp_path, capsys) -> None:
                 "v_max_obstacle", "velocity_mode"):
         assert key in out["params"]
     assert out["params"]["horizon_s"] == pytest.approx(0.25)
+    # the final approach's gain, derived: a_max / (2 v_max) with the defaults 2.5 and 0.22
+    assert out["params"]["approach_gain"] is None
+    assert out["params"]["approach_gain_used"] == pytest.approx(2.5 / 0.44)
 
 
 def test_scan_limits_and_params_file_apply(tmp_path, capsys) -> None:
