@@ -8,7 +8,8 @@ the map's grid: bodies that stood in the same cells for ``observe_parked_s``
 (:class:`ParkedCells`), grown by the route's clearance like the map's
 obstacles. The route replans over the merged grid at most every
 ``observe_replan_period_s``, and only when it changed; a body that leaves is gone from it
-at the first scan that sees through where it stood. The route still only chooses the
+at the second scan in a row that sees through where it stood (one is a beam grazing its
+rim as often as a body gone). The route still only chooses the
 planner's goal: the invariant set decides every waypoint.
 """
 
@@ -26,12 +27,15 @@ from agent.scan import ScanInput
 
 __all__ = ["ParkedCells", "ParkedLayer", "make_parked_layer"]
 
+_CLEAR_SCANS = 2
+
 
 class ParkedCells:
     """Bodies parked in a grid (world frame, row 0 lowest y): per cell, the stamp (s) of the
     first return of a standing body since a beam last saw through the cell; a cell marked
     ``parked_s`` or longer before the newest scan is parked. A body that leaves is cleared
-    by the first scan that sees through where it stood."""
+    by the second scan in a row that sees through where it stood, with no standing return
+    in the cell between them."""
 
     def __init__(self, shape: tuple[int, int], origin: tuple[float, float], resolution: float,
                  parked_s: float) -> None:
@@ -39,6 +43,7 @@ class ParkedCells:
         self.resolution = resolution
         self._parked_s = parked_s
         self._since = np.full(shape, np.nan)
+        self._through = np.zeros(shape, dtype=np.int64)  # scans in a row that saw through
         self._stamp = -math.inf  # of the newest scan
 
     @property
@@ -53,11 +58,19 @@ class ParkedCells:
         (U,) bool for a return on a standing body (:func:`beam_ends`)."""
         if stamp < self._stamp:  # time went back (a replayed log): start over
             self._since[:] = np.nan
+            self._through[:] = 0
         self._stamp = stamp
         offset = np.asarray(self.origin)
         held, through = beam_cells(self._since.shape, (start - offset) / self.resolution,
                                    (ends - offset) / self.resolution, standing)
-        self._since[through] = np.nan
+        # a beam grazing a parked body's rim sees through a cell of it now and then, and
+        # clearing there restarted its parked time: a robot beside three parked ones had
+        # its route flip for 230 s (random16 seed 23; deploy/docs/comparison.md). A body
+        # that left is seen through by every scan that looks, so two in a row clear it
+        through = through & ~held
+        self._through[through] += 1
+        self._through[held] = 0
+        self._since[self._through >= _CLEAR_SCANS] = np.nan
         self._since[held & np.isnan(self._since)] = stamp
 
 

@@ -73,11 +73,18 @@ def test_a_body_standing_for_the_parked_time_is_routed_round_until_it_leaves() -
     assert parked == cells  # exactly the cells of its returns
     target = route.update(_POSE[:2])
     assert not target.is_goal and abs(target.point[1]) > _BODY[2]  # round it
-    # it drives off: the first scan that sees through its cells clears them
+    # one scan that sees through its cells (a beam grazing its rim does that) and one that
+    # sees it again: still parked, its time not restarted
     gone, _ = _scan(body=False)
-    stamp += _PERIOD
-    layer.observe(gone, _POSE, stamp)
-    assert not layer.parked.any()
+    for s in (gone, scan):
+        stamp += _PERIOD
+        layer.observe(s, _POSE, stamp)
+        assert {tuple(c) for c in np.argwhere(layer.parked)} == cells
+    # it drives off: the second scan in a row that sees through its cells clears them
+    for k in range(2):
+        stamp += _PERIOD
+        layer.observe(gone, _POSE, stamp)
+        assert layer.parked.any() == (k == 0)
     assert route.update(_POSE[:2]).is_goal
 
 
