@@ -142,15 +142,14 @@ def make_fleet_controller(
         sin_psi = np.sin(psi)
         # S / R, written with tanh(k0 R)/R so that R = 0 is regular
         safe = np.where(r > 1e-8, r, 1.0)
-        speed_over_r = np.minimum(k1 * _tanh_over_r(r, k0), np.where(r > 1e-8, v_sat / safe,
-                                                                      np.inf))
+        across = k1 * _tanh_over_r(r, k0)  # the K0 law's S / R
+        cap = np.where(r > 1e-8, v_sat / safe, np.inf)
+        speed_over_r = np.minimum(across, cap)
         speed = np.minimum(k1 * np.tanh(k0 * r), v_sat)
         if approach_gain > 0.0:
             # the speed across the line to W stays k1 tanh(k0 R): divide it by |sin psi|
-            across = k1 * _tanh_over_r(r, k0)
             along = np.minimum(approach_gain, across / np.maximum(np.abs(sin_psi), 1e-300))
-            speed_over_r = np.minimum(np.maximum(speed_over_r, along),
-                                      np.where(r > 1e-8, v_sat / safe, np.inf))
+            speed_over_r = np.minimum(np.maximum(speed_over_r, along), cap)
             speed = np.maximum(speed, np.minimum(speed_over_r * r, v_sat))
         omega = -k2 * np.sqrt(np.abs(sigma)) * np.sign(sigma) + (
             speed_over_r * drive * sin_psi
@@ -196,10 +195,10 @@ def make_controller(
             drive = -1.0 if cos_psi > 0.0 else (1.0 if cos_psi < 0.0 else 0.0)
         sin_psi = math.sin(psi)
         speed = min(k1 * math.tanh(k0 * r), v_sat)
-        speed_over_r = min(k1 * (math.tanh(k0 * r) / r), v_sat / r) if r > 1e-8 else k1 * k0
+        across = k1 * (math.tanh(k0 * r) / r) if r > 1e-8 else k1 * k0  # the K0 law's S / R
+        speed_over_r = min(across, v_sat / r) if r > 1e-8 else across
         if approach_gain > 0.0 and r > 1e-8:
             # the speed across the line to W stays k1 tanh(k0 R): divide it by |sin psi|
-            across = k1 * (math.tanh(k0 * r) / r)
             along = (approach_gain if sin_psi == 0.0
                      else min(approach_gain, across / abs(sin_psi)))
             speed_over_r = min(max(speed_over_r, along), v_sat / r)

@@ -67,7 +67,7 @@ class ParkedCells:
         # clearing there restarted its parked time: a robot beside three parked ones had
         # its route flip for 230 s (random16 seed 23; deploy/docs/comparison.md). A body
         # that left is seen through by every scan that looks, so two in a row clear it
-        through = through & ~held
+        # (beam_cells leaves the held cells out of ``through``)
         self._through[through] += 1
         self._through[held] = 0
         self._since[self._through >= _CLEAR_SCANS] = np.nan
