@@ -54,6 +54,11 @@ def test_free_travel_matches_a_marched_disc(points, heading, half_width) -> None
     got = float(free_travel(points, np.array([heading]), half_width)[0])
     if got == 0.0 and np.any(np.abs(np.hypot(*points.T) - half_width) < 1e-9):
         return  # a point on the disc's rim already touches it: 0 is the safe answer
+    lateral = -math.sin(heading) * points[:, 0] + math.cos(heading) * points[:, 1]
+    if np.any(np.abs(np.abs(lateral) - half_width) < 1e-9):
+        # the disc's side grazes a point: whether that is contact is down to the last bit
+        # of the rotation (heading 2e-16 put a point at 0.09375 m just inside a 0.09375 disc)
+        return
     want = _brute_travel(points, heading, half_width)
     if math.isinf(want):
         # no contact within the marched reach: either none at all or beyond it
