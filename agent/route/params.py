@@ -17,6 +17,7 @@ from pydantic_core import PydanticCustomError
 
 from agent.errors import InvalidParamsError
 from agent.route.grid import load_map_file
+from agent.route.lanes import LaneRule
 
 __all__ = ["OBSERVE_MAX_CELLS", "RouteParams"]
 
@@ -76,6 +77,15 @@ class RouteParams(BaseModel):
     ``observe_parked_s`` (a robot parked on its goal) is put on the map's route until a scan
     sees through where it stood (None: never; agent/route/parked.py), at most every
     ``observe_replan_period_s``.
+
+    Lanes (agent/route/lanes.py): within ``lane_reach_m`` of the inflated map's obstacles
+    a route step with the nearest obstacle on its left (in a door: left of the middle, or
+    less than ``lane_offset_m`` right of it; None: the robot's ``r_inflated``, so that two
+    robots in opposite lanes keep their clearance discs apart) costs ``1 + lane_cost``
+    times its length: robots keep right in doors and corridors, keep walls on their right
+    and go round pillars the same way. Only with a map, and the map's own (parked robots
+    make no lanes). ``lane_cost = 0`` (the default): the shortest path; 2 is the value
+    measured (off by default: deploy/docs/comparison.md, "Lanes").
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -98,6 +108,16 @@ class RouteParams(BaseModel):
     observe_clear_range_m: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     observe_replan_period_s: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     observe_parked_s: float | None = Field(5.0, gt=0.0, allow_inf_nan=False)
+    lane_cost: float = Field(0.0, ge=0.0, allow_inf_nan=False)
+    lane_offset_m: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    lane_reach_m: float = Field(0.6, gt=0.0, allow_inf_nan=False)
+
+    def lane_rule(self, r_inflated: float) -> LaneRule | None:
+        """The lanes of a robot kept ``r_inflated`` m from obstacles (None: lanes off)."""
+        if self.lane_cost == 0.0:
+            return None
+        offset = r_inflated if self.lane_offset_m is None else self.lane_offset_m
+        return LaneRule(self.lane_cost, offset, self.lane_reach_m)
 
     def clear_range(self, range_max: float) -> float:
         """m: how far a beam with no return sees through (``observe_clear_range_m``, else

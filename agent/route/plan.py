@@ -20,6 +20,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from agent.errors import InvalidGoalError
 from agent.route.grid import OccupancyGrid, build_grid
+from agent.route.lanes import LaneField, LaneRule, lane_graph
 from agent.route.params import RouteParams
 
 __all__ = [
@@ -27,6 +28,7 @@ __all__ = [
     "RouteTarget",
     "distance_field",
     "free_graph",
+    "lane_sight",
     "line_of_sight",
     "make_route",
     "nearest_cell",
@@ -35,6 +37,8 @@ __all__ = [
 
 #: route points tested for line of sight per batch, farthest first
 _LOS_BATCH = 64
+#: with lanes, a route point fewer cells on than this is no route point (see _choose)
+_LANE_MIN_CELLS = 2
 
 
 def free_graph(free: np.ndarray, resolution: float) -> csr_matrix:
@@ -60,10 +64,13 @@ def free_graph(free: np.ndarray, resolution: float) -> csr_matrix:
                       shape=(ny * nx, ny * nx))
 
 
-def distance_field(graph: csr_matrix, source: int) -> tuple[np.ndarray, np.ndarray]:
+def distance_field(graph: csr_matrix, source: int,
+                   directed: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Shortest path length (m) from every node to ``source`` (N,) (+inf: unreachable) and
-    the next node towards it (N,) (negative at the source and where unreachable)."""
-    dist, pred = dijkstra(graph, directed=False, indices=source, return_predecessors=True)
+    the next node towards it (N,) (negative at the source and where unreachable).
+    directed: ``graph`` holds each step from a to b as entry (b, a) (:func:`lane_graph`);
+    else it is undirected (:func:`free_graph`)."""
+    dist, pred = dijkstra(graph, directed=directed, indices=source, return_predecessors=True)
     return np.asarray(dist), np.asarray(pred)
 
 
@@ -91,6 +98,29 @@ def _crossings(a: float, b: np.ndarray) -> np.ndarray:
     return np.where(steps <= count[:, None], t, 1.0)
 
 
+def _pieces(origin: np.ndarray, targets: np.ndarray,
+            shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Segments from origin (2,) to targets (K, 2) (continuous grid coordinates) cut at
+    every grid line they cross: ``(cells, frac, inside, span)``; the first three (K, M):
+    the flat cell index of each piece (0 outside), the piece's share of its segment's
+    length (0: a piece of zero length, or padding), and whether its cell is in the (ny, nx)
+    grid; span (K, 2): the segments' vectors (cells)."""
+    a = np.asarray(origin, dtype=np.float64)
+    b = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    k = b.shape[0]
+    t = np.concatenate((np.zeros((k, 1)), _crossings(float(a[0]), b[:, 0]),
+                        _crossings(float(a[1]), b[:, 1]), np.ones((k, 1))), axis=1)
+    t.sort(axis=1)
+    mid = 0.5 * (t[:, :-1] + t[:, 1:])
+    frac = t[:, 1:] - t[:, :-1]
+    cu = np.floor(a[0] + mid * (b[:, 0] - a[0])[:, None]).astype(np.int64)
+    cv = np.floor(a[1] + mid * (b[:, 1] - a[1])[:, None]).astype(np.int64)
+    ny, nx = shape
+    inside = (cu >= 0) & (cu < nx) & (cv >= 0) & (cv < ny)
+    cells = np.where(inside, cv * nx + cu, 0)
+    return cells, frac, inside, b - a
+
+
 def line_of_sight(occupied: np.ndarray, origin: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """(K,) bool: the segment from origin (2,) to each target (K, 2), both in continuous
     grid coordinates ``[u, v]`` (cells; cell (i, j) is [j, j+1) x [i, i+1)), meets no
@@ -100,20 +130,22 @@ def line_of_sight(occupied: np.ndarray, origin: np.ndarray, targets: np.ndarray)
     one cell (its midpoint names it). A piece of zero length (the segment through a grid
     vertex) is in no cell.
     """
-    a = np.asarray(origin, dtype=np.float64)
-    b = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
-    k = b.shape[0]
-    t = np.concatenate((np.zeros((k, 1)), _crossings(float(a[0]), b[:, 0]),
-                        _crossings(float(a[1]), b[:, 1]), np.ones((k, 1))), axis=1)
-    t.sort(axis=1)
-    mid = 0.5 * (t[:, :-1] + t[:, 1:])
-    piece = t[:, 1:] > t[:, :-1]
-    cu = np.floor(a[0] + mid * (b[:, 0] - a[0])[:, None]).astype(np.int64)
-    cv = np.floor(a[1] + mid * (b[:, 1] - a[1])[:, None]).astype(np.int64)
-    ny, nx = occupied.shape
-    inside = (cu >= 0) & (cu < nx) & (cv >= 0) & (cv < ny)
-    hit = occupied[np.clip(cv, 0, ny - 1), np.clip(cu, 0, nx - 1)] | ~inside
-    return ~np.any(hit & piece, axis=1)
+    cells, frac, inside, _ = _pieces(origin, targets, occupied.shape)
+    hit = occupied.reshape(-1)[cells] | ~inside
+    return ~np.any(hit & (frac > 0.0), axis=1)
+
+
+def lane_sight(occupied: np.ndarray, lanes: LaneField, resolution: float,
+               origin: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`line_of_sight` of each target (K,) bool, and the lane-weighted length (K,) m
+    of the segment to it (:meth:`agent.route.lanes.LaneField.segment_cost`)."""
+    cells, frac, inside, span = _pieces(origin, targets, occupied.shape)
+    piece = frac > 0.0
+    seen = ~np.any((occupied.reshape(-1)[cells] | ~inside) & piece, axis=1)
+    length = np.hypot(span[:, 0], span[:, 1])
+    direction = span / np.maximum(length, 1e-12)[:, None]
+    cost = lanes.segment_cost(cells, frac * (length * resolution)[:, None], direction)
+    return seen, cost
 
 
 def nearest_cell(mask: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | None:
@@ -157,23 +189,34 @@ class _Held:
 
 class Route:
     """One robot's route over a grid: the field of the current goal and the held route
-    goal. ``advance_m``: see :class:`agent.route.params.RouteParams`. A map's grid is fixed;
+    goal. ``advance_m``: see :class:`agent.route.params.RouteParams`; lanes: keep right
+    (agent/route/lanes.py; None or a zero cost: the shortest path). A map's grid is fixed;
     a grid drawn from the robot's own scans (agent/route/observed.py) is replaced with
     :meth:`set_grid`."""
 
-    def __init__(self, grid: OccupancyGrid, advance_m: float) -> None:
+    def __init__(self, grid: OccupancyGrid, advance_m: float,
+                 lanes: LaneRule | None = None) -> None:
         self._advance = advance_m
+        self._lane_rule = lanes if lanes is not None and lanes.cost > 0.0 else None
+        self._lanes: LaneField | None = None
         self._goal: np.ndarray | None = None
         self._held: _Held | None = None
         self.set_grid(grid)
 
-    def set_grid(self, grid: OccupancyGrid) -> None:
+    def set_grid(self, grid: OccupancyGrid, keep_lanes: bool = False) -> None:
         """Route over ``grid`` from now on (same goal): the field is computed anew at the
         next :meth:`update`, and the held route point is costed on it there; it stays held
-        by the usual rule while it is reachable and in sight, else it is handed over."""
+        by the usual rule while it is reachable and in sight, else it is handed over.
+        keep_lanes: the lanes stay those of the grid before (the map's, not those of the
+        robots parked on it; same shape)."""
         self._grid = grid
         self._free = ~grid.occupied
-        self._graph = free_graph(self._free, grid.resolution)
+        if self._lane_rule is None:
+            self._graph = free_graph(self._free, grid.resolution)
+        else:
+            if self._lanes is None or not keep_lanes:
+                self._lanes = LaneField(grid.occupied, grid.resolution, self._lane_rule)
+            self._graph = lane_graph(self._free, grid.resolution, self._lanes)
         self._dist: np.ndarray | None = None  # None: not computed yet for this grid and goal
         self._pred: np.ndarray | None = None
         self._routable = False
@@ -197,7 +240,7 @@ class Route:
             self._pred = np.full(self._free.size, -1)
             return
         self._dist, self._pred = distance_field(self._graph, source[0] * self._free.shape[1]
-                                                + source[1])
+                                                + source[1], self._lanes is not None)
 
     def _recost_held(self) -> None:
         """The held route point's length to go on the field just computed (+inf: off the
@@ -250,7 +293,12 @@ class Route:
             cell = start_cell
             origin = np.array([cell[1] + 0.5, cell[0] + 0.5])
         path = route_cells(pred, cell[0] * nx + cell[1])
-        k = self._farthest_visible(origin, path)
+        k = self._farthest_visible(origin, path, dist, self._lanes is not None)
+        if self._lanes is not None and k < _LANE_MIN_CELLS:
+            # no line keeps to the lanes beyond the next cell (a robot pushed into the
+            # other lane): a point that close would stop the planner, so the plain line of
+            # sight decides until the robot is back in its lane
+            k = self._farthest_visible(origin, path, dist, False)
         if k == path.shape[0] - 1:
             return at_goal
         candidate = _Held(self._grid.centres(path[k : k + 1])[0], float(dist[path[k]]), False)
@@ -260,17 +308,36 @@ class Route:
         # point ``advance`` shorter to go is in sight (see RouteParams.advance_m)
         keep = (candidate.cost >= held.cost - self._advance
                 and math.dist(position, held.point) > self._advance
-                and bool(line_of_sight(self._grid.occupied, origin,
-                                       self._grid.to_cells(held.point))[0]))
+                and bool(self._in_sight(origin, float(dist[path[0]]),
+                                        self._grid.to_cells(held.point),
+                                        np.array([held.cost]))[0]))
         return held if keep else candidate
 
-    def _farthest_visible(self, origin: np.ndarray, path: np.ndarray) -> int:
-        """Index into path (L,) of the farthest cell whose centre is in sight of origin."""
+    def _in_sight(self, origin: np.ndarray, start_cost: float, targets: np.ndarray,
+                  costs: np.ndarray, lanes: bool = True) -> np.ndarray:
+        """(K,) bool: targets (K, 2) (grid coordinates) in sight of origin; with lanes also
+        no dearer on the straight line than along the route, whose cost to go is
+        ``start_cost`` (m) from origin's cell and ``costs`` (K,) m from the targets (so
+        that a line of sight never cuts through the other lane)."""
+        if self._lanes is None or not lanes:
+            return line_of_sight(self._grid.occupied, origin, targets)
+        seen, straight = lane_sight(self._grid.occupied, self._lanes, self._grid.resolution,
+                                    origin, targets)
+        # a cell's width of slack: origin is anywhere in its cell, the route from its centre
+        return seen & (straight <= start_cost - costs + self._grid.resolution)
+
+    def _farthest_visible(self, origin: np.ndarray, path: np.ndarray, dist: np.ndarray,
+                          lanes: bool) -> int:
+        """Index into path (L,) of the farthest cell whose centre is in sight of origin;
+        dist (N,) m: the route's cost to go from every cell; lanes: a line of sight must
+        keep to the lanes too (:meth:`_in_sight`)."""
         centres = np.column_stack((path % self._free.shape[1],
                                    path // self._free.shape[1])) + 0.5
+        start_cost = float(dist[path[0]])
         for stop in range(path.shape[0], 0, -_LOS_BATCH):
             lo = max(0, stop - _LOS_BATCH)
-            seen = np.flatnonzero(line_of_sight(self._grid.occupied, origin, centres[lo:stop]))
+            seen = np.flatnonzero(self._in_sight(origin, start_cost, centres[lo:stop],
+                                                 dist[path[lo:stop]], lanes))
             if seen.size:
                 return lo + int(seen[-1])
         return 0  # the start cell: origin lies in it, so it is always in sight
@@ -285,4 +352,5 @@ def make_route(params: RouteParams, r_inflated: float) -> Route | None:
                       np.asarray(params.circles, dtype=np.float64).reshape(-1, 3),
                       params.map_file, params.resolution_m, params.margin_m,
                       r_inflated + params.extra_clearance_m, params.allow_unknown)
-    return None if grid is None else Route(grid, params.advance_m)
+    return None if grid is None else Route(grid, params.advance_m,
+                                           params.lane_rule(r_inflated))
