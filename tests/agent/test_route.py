@@ -7,6 +7,7 @@ import heapq
 import itertools
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -77,7 +78,12 @@ def _legal(free: np.ndarray, a: tuple[int, int], di: int, dj: int) -> bool:
     return di == 0 or dj == 0 or bool(free[a[0] + di, a[1]] and free[a[0], a[1] + dj])
 
 
-def _brute_dijkstra(free: np.ndarray, source: tuple[int, int], res: float) -> np.ndarray:
+def _brute_dijkstra(free: np.ndarray, source: tuple[int, int], res: float,
+                    factor: Callable[[tuple[int, int], int, int], float] | None = None,
+                    ) -> np.ndarray:
+    """Cost to go (m) from every cell to source: each step a -> a + (di, dj) costs its
+    length times ``factor(a, di, dj)`` (None: 1); relaxed backwards from the source."""
+    ny, nx = free.shape
     dist = np.full(free.shape, np.inf)
     dist[source] = 0.0
     heap = [(0.0, source)]
@@ -85,13 +91,14 @@ def _brute_dijkstra(free: np.ndarray, source: tuple[int, int], res: float) -> np
         d, cell = heapq.heappop(heap)
         if d > dist[cell]:
             continue
-        for di, dj in _MOVES:
-            if _legal(free, cell, di, dj):
-                nxt = (cell[0] + di, cell[1] + dj)
-                nd = d + res * math.hypot(di, dj)
-                if nd < dist[nxt]:
-                    dist[nxt] = nd
-                    heapq.heappush(heap, (nd, nxt))
+        for di, dj in _MOVES:  # the step from a onto cell
+            a = (cell[0] - di, cell[1] - dj)
+            if not (0 <= a[0] < ny and 0 <= a[1] < nx and _legal(free, a, di, dj)):
+                continue
+            nd = d + res * math.hypot(di, dj) * (1.0 if factor is None else factor(a, di, dj))
+            if nd < dist[a]:
+                dist[a] = nd
+                heapq.heappush(heap, (nd, a))
     return dist
 
 

@@ -3,7 +3,6 @@ against dense sampling, and robots keeping right through a door and along a wall
 
 from __future__ import annotations
 
-import heapq
 import itertools
 import math
 
@@ -11,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_route import _MOVES, _brute_dijkstra
 
 from agent.errors import InvalidParamsError
 from agent.params import NavigatorParams
@@ -19,8 +19,6 @@ from agent.route.params import RouteParams
 from agent.route.plan import distance_field, lane_sight, make_route, route_cells
 from deploy.run.offline import run_offline
 from schemas.scenario import scenario_from_mapping
-
-_MOVES = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)]
 
 
 @st.composite
@@ -69,36 +67,14 @@ def test_wrong_side_matches_brute_force(occupied, offset, reach) -> None:
                 assert got == want, (i, j, di, dj)
 
 
-def _brute_lane_dijkstra(free: np.ndarray, field: LaneField, source: tuple[int, int],
-                         res: float, cost: float) -> np.ndarray:
-    """Cost to go (m) from every cell to source, relaxing steps a -> b backwards."""
-    ny, nx = free.shape
-
-    def legal(a: tuple[int, int], di: int, dj: int) -> bool:
-        i, j = a[0] + di, a[1] + dj
-        if not (0 <= a[0] < ny and 0 <= a[1] < nx and free[a] and free[i, j]):
-            return False
-        return di == 0 or dj == 0 or bool(free[a[0] + di, a[1]] and free[a[0], a[1] + dj])
-
-    dist = np.full(free.shape, np.inf)
-    dist[source] = 0.0
-    heap = [(0.0, source)]
-    while heap:
-        d, b = heapq.heappop(heap)
-        if d > dist[b]:
-            continue
-        for di, dj in _MOVES:  # a = b - step, stepping (di, dj) onto b
-            a = (b[0] - di, b[1] - dj)
-            if not legal(a, di, dj):
-                continue
-            n = math.hypot(di, dj)
-            wrong = field.wrong_side(np.array([a[0]]), np.array([a[1]]), np.array([dj / n]),
-                                     np.array([di / n]))[0]
-            nd = d + res * n * (1.0 + cost * wrong)
-            if nd < dist[a]:
-                dist[a] = nd
-                heapq.heappush(heap, (nd, a))
-    return dist
+def _lane_factor(field: LaneField, cost: float):
+    """The lane multiplier of a step (di, dj) from cell a, for test_route's oracle."""
+    def factor(a: tuple[int, int], di: int, dj: int) -> float:
+        n = math.hypot(di, dj)
+        wrong = field.wrong_side(np.array([a[0]]), np.array([a[1]]), np.array([dj / n]),
+                                 np.array([di / n]))[0]
+        return 1.0 + cost * wrong
+    return factor
 
 
 @settings(max_examples=100, deadline=None)
@@ -111,7 +87,7 @@ def test_lane_field_and_route_match_brute_force_dijkstra(occupied, cost, data) -
     src = tuple(cells[data.draw(st.integers(0, len(cells) - 1))])
     nx = free.shape[1]
     dist, pred = distance_field(lane_graph(free, res, field), src[0] * nx + src[1], True)
-    want = _brute_lane_dijkstra(free, field, src, res, cost)
+    want = _brute_dijkstra(free, src, res, _lane_factor(field, cost))
     got = dist.reshape(free.shape)
     assert np.array_equal(np.isinf(got), np.isinf(want))
     np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], atol=1e-12)
