@@ -131,6 +131,13 @@ def line_of_sight(occupied: np.ndarray, origin: np.ndarray, targets: np.ndarray)
     vertex) is in no cell.
     """
     cells, frac, inside, _ = _pieces(origin, targets, occupied.shape)
+    return _clear(occupied, cells, frac, inside)
+
+
+def _clear(occupied: np.ndarray, cells: np.ndarray, frac: np.ndarray,
+           inside: np.ndarray) -> np.ndarray:
+    """(K,) bool: no piece of positive length (of :func:`_pieces`) is in an occupied cell
+    or off the grid."""
     hit = occupied.reshape(-1)[cells] | ~inside
     return ~np.any(hit & (frac > 0.0), axis=1)
 
@@ -140,8 +147,7 @@ def lane_sight(occupied: np.ndarray, lanes: LaneField, resolution: float,
     """:func:`line_of_sight` of each target (K,) bool, and the lane-weighted length (K,) m
     of the segment to it (:meth:`agent.route.lanes.LaneField.segment_cost`)."""
     cells, frac, inside, span = _pieces(origin, targets, occupied.shape)
-    piece = frac > 0.0
-    seen = ~np.any((occupied.reshape(-1)[cells] | ~inside) & piece, axis=1)
+    seen = _clear(occupied, cells, frac, inside)
     length = np.hypot(span[:, 0], span[:, 1])
     direction = span / np.maximum(length, 1e-12)[:, None]
     cost = lanes.segment_cost(cells, frac * (length * resolution)[:, None], direction)
