@@ -19,12 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.errors import InvalidParamsError
 from agent.perception.pipeline import TrackSnapshot
 
 __all__ = [
+    "PERSON_MEMORY_S",
+    "PERSON_MEMORY_SCANS",
     "PERSON_SPEED_FACTOR",
     "Movers",
     "PeopleInReach",
+    "PeopleWatch",
     "contact_times",
     "drives_towards",
     "movers_in_scan_frame",
@@ -38,6 +42,16 @@ _STEPS = 12
 _SIGMAS = 2.0
 #: movers faster than this times the robot's v_max are people: the fleet's robots never are
 PERSON_SPEED_FACTOR = 1.5
+#: s a track stays a person after it last read as one. A constant-velocity filter's velocity
+#: lags a walker who turns round by two to three scans, reading slow in between
+#: (hall_straight seed 8: 0.62, 0.36, -0.04 m/s over 0.4 s for a walker turning at 0.6 m/s),
+#: exactly when they come back at the robot
+PERSON_MEMORY_S = 1.0
+#: scans a track must read as a person in (gaps under PERSON_MEMORY_S) before it is
+#: remembered as one: walkers do for hundreds, while robots beside a door's posts read as
+#: fast on noise for up to 21 (doorway seed 2); remembered after 1 or 3 such scans, robots
+#: stopped for each other (doorway seed 0: 61.9 and 65.1 s against 56.6)
+PERSON_MEMORY_SCANS = 25
 
 
 @dataclass(frozen=True)
@@ -156,57 +170,113 @@ def _first_contact(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarra
 @dataclass(frozen=True)
 class PeopleInReach:
     """The people of one scan who could reach the robot within one certificate, world
-    frame: positions (K, 2) m at ``stamp`` (s), velocities (K, 2) m/s, radii (K,) m, and
-    reach (K,) m, the gap to the robot's body that each can close in that time."""
+    frame: positions (K, 2) m at ``stamp`` (s), velocities (K, 2) m/s, radii (K,) m,
+    reach (K,) m, the gap to the robot's body that each can close in that time, and doubt
+    (K,) m/s: how far off their velocity may be (two sigma for a remembered person, whose
+    velocity is changing; 0 for one who reads as a person now)."""
 
     positions: np.ndarray
     velocities: np.ndarray
     radii: np.ndarray
     reach: np.ndarray
+    doubt: np.ndarray
     stamp: float
 
     @classmethod
     def none(cls) -> PeopleInReach:
-        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), 0.0)
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0),
+                   0.0)
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
 
 
+def _reads_as_person(speed: np.ndarray, std: np.ndarray, confirmed: np.ndarray,
+                     v_max: float) -> np.ndarray:
+    """Confirmed, faster than ``PERSON_SPEED_FACTOR v_max`` and, by one sigma, than any robot
+    of the fleet: robots read as fast on noise carry sigmas of 0.33-0.57 m/s at 0.33-0.45."""
+    return confirmed & (speed > PERSON_SPEED_FACTOR * v_max) & (speed - std > v_max)
+
+
 def people_in_reach(tracks: TrackSnapshot | None, stamp: float, v_max: float,
                     horizon_s: float) -> PeopleInReach:
-    """The people of a scan at ``stamp``: confirmed tracks faster than
-    ``PERSON_SPEED_FACTOR v_max`` (m/s) and, by one sigma of their speed uncertainty, faster
-    than any robot of the fleet (``v_max``): robots read as fast on noise carry sigmas of
-    0.33-0.57 m/s at 0.33-0.45 m/s. Each with the gap (m) it closes in ``horizon_s`` at its
-    speed plus two sigma."""
-    if tracks is None or tracks.ids.shape[0] == 0:
-        return PeopleInReach.none()
-    speed = np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1])
-    std = np.zeros_like(speed) if tracks.speed_std is None else tracks.speed_std
-    keep = (tracks.confirmed & (speed > PERSON_SPEED_FACTOR * v_max)
-            & (speed - std > v_max))
-    if not np.count_nonzero(keep):
-        return PeopleInReach.none()
-    reach = (speed[keep] + _SIGMAS * std[keep]) * horizon_s
-    return PeopleInReach(tracks.positions[keep].copy(), tracks.velocities[keep].copy(),
-                         tracks.radii[keep].copy(), reach, stamp)
+    """The people of a scan at ``stamp`` by that scan alone (no memory; :class:`PeopleWatch`
+    adds it): confirmed tracks faster than ``PERSON_SPEED_FACTOR v_max`` (m/s) and, by one
+    sigma of their speed uncertainty, faster than any robot of the fleet (``v_max``). Each
+    with the gap (m) it closes in ``horizon_s`` at its speed plus two sigma."""
+    return PeopleWatch(v_max, horizon_s, memory_s=0.0).update(tracks, stamp)
+
+
+class PeopleWatch:
+    """The people near the robot, scan after scan, with a memory of who is a person.
+
+    A confirmed track that read as a person (:func:`people_in_reach`'s test) in
+    ``PERSON_MEMORY_SCANS`` scans stays one for ``memory_s`` after it last did, while it
+    lives: its velocity may lag a turn, so its reach uses the larger of its speed now and
+    the speed it last read as a person at, plus two sigma, and its velocity is doubted by
+    two sigma (:func:`drives_towards`). ``memory_s`` = 0 is the test of one scan alone."""
+
+    def __init__(self, v_max: float, horizon_s: float,
+                 memory_s: float = PERSON_MEMORY_S) -> None:
+        if not (0.0 < v_max < math.inf and 0.0 <= horizon_s < math.inf
+                and 0.0 <= memory_s < math.inf):
+            raise InvalidParamsError(f"need v_max > 0, horizon_s >= 0, memory_s >= 0; got {v_max}, "
+                             f"{horizon_s}, {memory_s}")
+        self._v_max = v_max
+        self._horizon_s = horizon_s
+        self._memory_s = memory_s
+        # track id -> (stamp s and speed m/s it last read as a person at, scans it did)
+        self._seen: dict[int, tuple[float, float, int]] = {}
+
+    def update(self, tracks: TrackSnapshot | None, stamp: float) -> PeopleInReach:
+        """The people of the scan at ``stamp`` (s), remembered ones included."""
+        if tracks is None or tracks.ids.shape[0] == 0:
+            self._seen.clear()
+            return PeopleInReach.none()
+        speed = np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1])
+        std = np.zeros_like(speed) if tracks.speed_std is None else tracks.speed_std
+        person = _reads_as_person(speed, std, tracks.confirmed, self._v_max)
+        bound = speed.copy()
+        remembered = np.zeros_like(person)
+        seen: dict[int, tuple[float, float, int]] = {}
+        for k, track_id in enumerate(tracks.ids.tolist()):
+            last = self._seen.get(track_id)
+            if person[k]:
+                seen[track_id] = (stamp, float(speed[k]), 1 if last is None else last[2] + 1)
+                continue
+            if (last is not None and tracks.confirmed[k] and last[2] >= PERSON_MEMORY_SCANS
+                    and stamp - last[0] <= self._memory_s):
+                seen[track_id] = last
+                person[k] = remembered[k] = True
+                bound[k] = max(bound[k], last[1])
+        self._seen = seen
+        if not np.count_nonzero(person):
+            return PeopleInReach.none()
+        reach = (bound[person] + _SIGMAS * std[person]) * self._horizon_s
+        doubt = np.where(remembered, _SIGMAS * std, 0.0)[person]
+        return PeopleInReach(tracks.positions[person].copy(), tracks.velocities[person].copy(),
+                             tracks.radii[person].copy(), reach, doubt, stamp)
 
 
 def drives_towards(pose: np.ndarray, v: float, stamp: float, people: PeopleInReach,
                    r_body: float) -> bool:
     """True when the speed ``v`` (m/s, signed along the heading of ``pose`` (3,) [x, y,
     yaw]) drives towards a person within their reach of the robot's body at ``stamp`` (s)
-    and closes in on them: a component towards their centre, and the two getting closer
-    (the contact rule's "robot at fault", sim_world/monitor/blame.py). Each person walks on
-    at their velocity from the scan's stamp."""
+    and may close in on them: a component towards their centre, and the two getting closer
+    for some velocity of the person within ``people.doubt`` of its estimate (the contact
+    rule's "robot at fault", sim_world/monitor/blame.py; the doubt covers a walker turning
+    round, who reads as walking away for a scan or two). Each person walks on at their
+    velocity from the scan's stamp."""
     if len(people) == 0 or v == 0.0:
         return False
     dt = max(stamp - people.stamp, 0.0)
     centres = people.positions + people.velocities * dt
     line = centres - pose[:2]
-    gap = np.hypot(line[:, 0], line[:, 1]) - people.radii - r_body
+    dist = np.hypot(line[:, 0], line[:, 1])
+    gap = dist - people.radii - r_body
     velocity = v * np.array([math.cos(pose[2]), math.sin(pose[2])])
     towards = line @ velocity > 0.0
-    closing = np.einsum("ij,ij->i", velocity[None, :] - people.velocities, line) > 0.0
+    # (v - u).n > 0 for some |u - v_person| <= doubt: (v - v_person).n + doubt > 0
+    closing = (np.einsum("ij,ij->i", velocity[None, :] - people.velocities, line)
+               + people.doubt * dist) > 0.0
     return bool(np.count_nonzero(towards & closing & (gap < people.reach)))

@@ -24,7 +24,7 @@ import numpy as np
 
 from agent.controller import choose_reverse, make_controller
 from agent.errors import InvalidPoseError, InvalidScanError
-from agent.lookahead import PeopleInReach, drives_towards, movers_in_scan_frame, people_in_reach
+from agent.lookahead import PeopleInReach, PeopleWatch, drives_towards, movers_in_scan_frame
 from agent.params import NavigatorParams
 from agent.planner import Planner, PlanResult, validate_goal
 from agent.route.known import make_map_points, make_on_map
@@ -118,6 +118,7 @@ class Navigator:
         self._holding = False
         # the people of the last scan who could reach the robot within one certificate
         self._people = PeopleInReach.none()
+        self._people_watch = PeopleWatch(params.v_max, params.certified_horizon)
         #: commands whose speed was dropped because it drove towards a person in reach
         self.stops_towards_people = 0
 
@@ -190,8 +191,7 @@ class Navigator:
         dx, dy = target[0] - pose[0], target[1] - pose[1]
         goal_scan = np.array([c * dx + s * dy, -s * dx + c * dy])
         scan = self._known_static(scan, pose)
-        self._people = people_in_reach(scan.tracks, stamp, self._p.v_max,
-                                       self._p.certified_horizon)
+        self._people = self._people_watch.update(scan.tracks, stamp)
         try:
             movers = movers_in_scan_frame(scan.tracks, pose, self._p.perception.static_speed_mps)
             walls = (None if self._map_points is None
