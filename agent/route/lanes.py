@@ -12,7 +12,8 @@ talking, and so does the route here, for every robot alone, from its map:
   occupied itself): in a door the cell is left of its middle, or less than ``offset_m``
   right of it (the middle is where the nearest occupied cell changes sides); along a wall
   the wall is on the robot's left;
-* such a step costs ``1 + cost`` times its length.
+* such a step costs ``1 + cost`` times its length (agent/route/weights.py adds it to a
+  step's cost).
 
 The robots of each direction then take their own half of a door, ``offset_m`` clear of its
 middle, so that two of them meeting there are ``2 offset_m`` apart or more; they keep walls
@@ -31,15 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt
-from scipy.sparse import csr_matrix
 
 from agent.errors import InvalidParamsError
 
-__all__ = ["LaneField", "LaneRule", "lane_graph"]
-
-#: the 8 steps (di, dj) of the route's graph
-_STEPS = ((0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1))
-
+__all__ = ["LaneField", "LaneRule"]
 
 @dataclass(frozen=True)
 class LaneRule:
@@ -104,45 +100,3 @@ class LaneField:
         oy = self._near_i[si, sj] + 0.5 - v
         wrong[wrong] = (dx * oy - dy * ox > 0.0) | self._occupied[si, sj]
         return wrong
-
-    def segment_cost(self, cells: np.ndarray, lengths: np.ndarray,
-                     direction: np.ndarray) -> np.ndarray:
-        """(K,) m: lane-weighted lengths of K segments; cells (K, M) flat indices of the
-        pieces each segment is cut into, lengths (K, M) m of the pieces (0: padding),
-        direction (K, 2) unit vectors of the segments."""
-        i, j = np.divmod(cells, self._shape[1])
-        dx = np.broadcast_to(direction[:, :1], cells.shape)
-        dy = np.broadcast_to(direction[:, 1:], cells.shape)
-        wrong = self.wrong_side(i, j, dx, dy)
-        return (lengths * (1.0 + self._rule.cost * wrong)).sum(axis=1)
-
-
-def lane_graph(free: np.ndarray, resolution: float, lanes: LaneField) -> csr_matrix:
-    """Sparse (N, N) graph, N = ny nx, of an (ny, nx) bool grid for a shortest-path search
-    *from the goal*: entry (b, a) is the cost (m) of the step from a to b, its length times
-    ``1 + cost`` on the wrong side (:meth:`LaneField.wrong_side`). Steps join 8-neighbours,
-    a diagonal one only when both side cells are free (as the route's plain graph)."""
-    ny, nx = free.shape
-    idx = np.arange(ny * nx).reshape(ny, nx)
-    lane = lanes.lane
-    rows, cols, weights = [], [], []
-    for di, dj in _STEPS:
-        ia, ib = max(0, -di), ny - max(0, di)
-        ja, jb = max(0, -dj), nx - max(0, dj)
-        ok = free[ia:ib, ja:jb] & free[ia + di:ib + di, ja + dj:jb + dj]
-        if di and dj:
-            ok = ok & free[ia + di:ib + di, ja:jb] & free[ia:ib, ja + dj:jb + dj]
-        a = idx[ia:ib, ja:jb][ok]
-        norm = math.hypot(di, dj)
-        weight = np.full(a.shape, resolution * norm)
-        inside = lane[ia:ib, ja:jb][ok]  # only a lane cell can be on the wrong side
-        if inside.any():
-            a_i, a_j = np.divmod(a[inside], nx)
-            wrong = lanes.wrong_side(a_i, a_j, np.full(a_i.shape, dj / norm),
-                                     np.full(a_i.shape, di / norm))
-            weight[inside] *= 1.0 + lanes.rule.cost * wrong
-        rows.append(a + di * nx + dj)
-        cols.append(a)
-        weights.append(weight)
-    return csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(ny * nx, ny * nx))

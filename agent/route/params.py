@@ -18,6 +18,7 @@ from pydantic_core import PydanticCustomError
 from agent.errors import InvalidParamsError
 from agent.route.grid import load_map_file
 from agent.route.lanes import LaneRule
+from agent.route.weights import ClearanceRule
 
 __all__ = ["OBSERVE_MAX_CELLS", "RouteParams"]
 
@@ -86,6 +87,14 @@ class RouteParams(BaseModel):
     and go round pillars the same way. Only with a map, and the map's own (parked robots
     make no lanes). ``lane_cost = 0`` (the default): the shortest path; 2 is the value
     measured (off by default: deploy/docs/comparison.md, "Lanes").
+
+    Clearance (agent/route/weights.py): a route step costs ``1 + clearance_cost (1 - g /
+    clearance_m)`` times its length where its cell is ``g < clearance_m`` beyond the
+    inflated map's edge: the route keeps off walls, posts and pillars where there is room,
+    so that the planner's discs (which cannot be wider than the robot's gap to them) are
+    not cut short. Only with a map, the map's own. ``clearance_cost = 2``, ``clearance_m =
+    0.3`` (the defaults) were measured against 0 on 14 scenes x 10 seeds
+    (deploy/docs/comparison.md, "Clearance on the map route"); 0: the shortest path.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -111,6 +120,8 @@ class RouteParams(BaseModel):
     lane_cost: float = Field(0.0, ge=0.0, allow_inf_nan=False)
     lane_offset_m: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     lane_reach_m: float = Field(0.6, gt=0.0, allow_inf_nan=False)
+    clearance_cost: float = Field(2.0, ge=0.0, allow_inf_nan=False)
+    clearance_m: float = Field(0.3, gt=0.0, allow_inf_nan=False)
 
     def lane_rule(self, r_inflated: float) -> LaneRule | None:
         """The lanes of a robot kept ``r_inflated`` m from obstacles (None: lanes off)."""
@@ -118,6 +129,12 @@ class RouteParams(BaseModel):
             return None
         offset = r_inflated if self.lane_offset_m is None else self.lane_offset_m
         return LaneRule(self.lane_cost, offset, self.lane_reach_m)
+
+    def clearance_rule(self) -> ClearanceRule | None:
+        """The route's cost of passing close to the map's obstacles (None: off)."""
+        if self.clearance_cost == 0.0:
+            return None
+        return ClearanceRule(self.clearance_cost, self.clearance_m)
 
     def clear_range(self, range_max: float) -> float:
         """m: how far a beam with no return sees through (``observe_clear_range_m``, else

@@ -118,9 +118,9 @@ class ParkedLayer:
         self._merged = merged
         occupied = self._base.occupied | merged
         occupied.setflags(write=False)
-        # the map's lanes: a gap between parked robots is no door (it moves when they do)
+        # the map's step costs: a gap between parked robots is no door (it moves when they do)
         self._route.set_grid(OccupancyGrid(occupied=occupied, origin=self._base.origin,
-                                           resolution=self._base.resolution), keep_lanes=True)
+                                           resolution=self._base.resolution), keep_weights=True)
 
 
 def make_parked_layer(params: RouteParams, route: Route | None, r_inflated: float,

@@ -20,25 +20,26 @@ from scipy.sparse.csgraph import dijkstra
 
 from agent.errors import InvalidGoalError
 from agent.route.grid import OccupancyGrid, build_grid
-from agent.route.lanes import LaneField, LaneRule, lane_graph
+from agent.route.lanes import LaneRule
 from agent.route.params import RouteParams
+from agent.route.weights import ClearanceRule, StepWeights
 
 __all__ = [
     "Route",
     "RouteTarget",
     "distance_field",
     "free_graph",
-    "lane_sight",
     "line_of_sight",
     "make_route",
     "nearest_cell",
     "route_cells",
+    "weighted_sight",
 ]
 
 #: route points tested for line of sight per batch, farthest first
 _LOS_BATCH = 64
-#: with lanes, a route point fewer cells on than this is no route point (see _choose)
-_LANE_MIN_CELLS = 2
+#: with weights, a route point fewer cells on than this is no route point (see _choose)
+_WEIGHTED_MIN_CELLS = 2
 
 
 def free_graph(free: np.ndarray, resolution: float) -> csr_matrix:
@@ -68,7 +69,7 @@ def distance_field(graph: csr_matrix, source: int,
                    directed: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Shortest path length (m) from every node to ``source`` (N,) (+inf: unreachable) and
     the next node towards it (N,) (negative at the source and where unreachable).
-    directed: ``graph`` holds each step from a to b as entry (b, a) (:func:`lane_graph`);
+    directed: ``graph`` holds each step from a to b as entry (b, a) (:meth:`StepWeights.graph`);
     else it is undirected (:func:`free_graph`)."""
     dist, pred = dijkstra(graph, directed=directed, indices=source, return_predecessors=True)
     return np.asarray(dist), np.asarray(pred)
@@ -142,15 +143,15 @@ def _clear(occupied: np.ndarray, cells: np.ndarray, frac: np.ndarray,
     return ~np.any(hit & (frac > 0.0), axis=1)
 
 
-def lane_sight(occupied: np.ndarray, lanes: LaneField, resolution: float,
-               origin: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`line_of_sight` of each target (K,) bool, and the lane-weighted length (K,) m
-    of the segment to it (:meth:`agent.route.lanes.LaneField.segment_cost`)."""
+def weighted_sight(occupied: np.ndarray, weights: StepWeights, resolution: float,
+                   origin: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`line_of_sight` of each target (K,) bool, and the weighted length (K,) m of the
+    segment to it (:meth:`agent.route.weights.StepWeights.segment_cost`)."""
     cells, frac, inside, span = _pieces(origin, targets, occupied.shape)
     seen = _clear(occupied, cells, frac, inside)
     length = np.hypot(span[:, 0], span[:, 1])
     direction = span / np.maximum(length, 1e-12)[:, None]
-    cost = lanes.segment_cost(cells, frac * (length * resolution)[:, None], direction)
+    cost = weights.segment_cost(cells, frac * (length * resolution)[:, None], direction)
     return seen, cost
 
 
@@ -195,34 +196,37 @@ class _Held:
 
 class Route:
     """One robot's route over a grid: the field of the current goal and the held route
-    goal. ``advance_m``: see :class:`agent.route.params.RouteParams`; lanes: keep right
-    (agent/route/lanes.py; None or a zero cost: the shortest path). A map's grid is fixed;
+    goal. ``advance_m``: see :class:`agent.route.params.RouteParams`; lanes (keep right)
+    and clearance (keep off the walls): the step costs of agent/route/weights.py (None or
+    zero costs: the shortest path). A map's grid is fixed;
     a grid drawn from the robot's own scans (agent/route/observed.py) is replaced with
     :meth:`set_grid`."""
 
     def __init__(self, grid: OccupancyGrid, advance_m: float,
-                 lanes: LaneRule | None = None) -> None:
+                 lanes: LaneRule | None = None, clearance: ClearanceRule | None = None) -> None:
         self._advance = advance_m
         self._lane_rule = lanes if lanes is not None and lanes.cost > 0.0 else None
-        self._lanes: LaneField | None = None
+        self._clearance = clearance if clearance is not None and clearance.cost > 0.0 else None
+        self._weights: StepWeights | None = None
         self._goal: np.ndarray | None = None
         self._held: _Held | None = None
         self.set_grid(grid)
 
-    def set_grid(self, grid: OccupancyGrid, keep_lanes: bool = False) -> None:
+    def set_grid(self, grid: OccupancyGrid, keep_weights: bool = False) -> None:
         """Route over ``grid`` from now on (same goal): the field is computed anew at the
         next :meth:`update`, and the held route point is costed on it there; it stays held
         by the usual rule while it is reachable and in sight, else it is handed over.
-        keep_lanes: the lanes stay those of the grid before (the map's, not those of the
-        robots parked on it; same shape)."""
+        keep_weights: the step costs stay those of the grid before (the map's lanes and
+        clearance, not those of the robots parked on it; same shape)."""
         self._grid = grid
         self._free = ~grid.occupied
-        if self._lane_rule is None:
+        if self._lane_rule is None and self._clearance is None:
             self._graph = free_graph(self._free, grid.resolution)
         else:
-            if self._lanes is None or not keep_lanes:
-                self._lanes = LaneField(grid.occupied, grid.resolution, self._lane_rule)
-            self._graph = lane_graph(self._free, grid.resolution, self._lanes)
+            if self._weights is None or not keep_weights:
+                self._weights = StepWeights(grid.occupied, grid.resolution, self._lane_rule,
+                                            self._clearance)
+            self._graph = self._weights.graph(self._free, grid.resolution)
         self._dist: np.ndarray | None = None  # None: not computed yet for this grid and goal
         self._pred: np.ndarray | None = None
         self._routable = False
@@ -246,7 +250,7 @@ class Route:
             self._pred = np.full(self._free.size, -1)
             return
         self._dist, self._pred = distance_field(self._graph, source[0] * self._free.shape[1]
-                                                + source[1], self._lanes is not None)
+                                                + source[1], self._weights is not None)
 
     def _recost_held(self) -> None:
         """The held route point's length to go on the field just computed (+inf: off the
@@ -299,11 +303,11 @@ class Route:
             cell = start_cell
             origin = np.array([cell[1] + 0.5, cell[0] + 0.5])
         path = route_cells(pred, cell[0] * nx + cell[1])
-        k = self._farthest_visible(origin, path, dist, self._lanes is not None)
-        if self._lanes is not None and k < _LANE_MIN_CELLS:
-            # no line keeps to the lanes beyond the next cell (a robot pushed into the
-            # other lane): a point that close would stop the planner, so the plain line of
-            # sight decides until the robot is back in its lane
+        k = self._farthest_visible(origin, path, dist, self._weights is not None)
+        if self._weights is not None and k < _WEIGHTED_MIN_CELLS:
+            # no line is as cheap as the route beyond the next cell (a robot pushed into
+            # the other lane, or against a wall): a point that close would stop the
+            # planner, so the plain line of sight decides until the robot is back
             k = self._farthest_visible(origin, path, dist, False)
         if k == path.shape[0] - 1:
             return at_goal
@@ -320,30 +324,31 @@ class Route:
         return held if keep else candidate
 
     def _in_sight(self, origin: np.ndarray, start_cost: float, targets: np.ndarray,
-                  costs: np.ndarray, lanes: bool = True) -> np.ndarray:
-        """(K,) bool: targets (K, 2) (grid coordinates) in sight of origin; with lanes also
-        no dearer on the straight line than along the route, whose cost to go is
-        ``start_cost`` (m) from origin's cell and ``costs`` (K,) m from the targets (so
-        that a line of sight never cuts through the other lane)."""
-        if self._lanes is None or not lanes:
+                  costs: np.ndarray, weighted: bool = True) -> np.ndarray:
+        """(K,) bool: targets (K, 2) (grid coordinates) in sight of origin; with step
+        weights also no dearer on the straight line than along the route, whose cost to go
+        is ``start_cost`` (m) from origin's cell and ``costs`` (K,) m from the targets (so
+        that a line of sight never cuts through the other lane or past a post the route
+        keeps off)."""
+        if self._weights is None or not weighted:
             return line_of_sight(self._grid.occupied, origin, targets)
-        seen, straight = lane_sight(self._grid.occupied, self._lanes, self._grid.resolution,
-                                    origin, targets)
+        seen, straight = weighted_sight(self._grid.occupied, self._weights,
+                                        self._grid.resolution, origin, targets)
         # a cell's width of slack: origin is anywhere in its cell, the route from its centre
         return seen & (straight <= start_cost - costs + self._grid.resolution)
 
     def _farthest_visible(self, origin: np.ndarray, path: np.ndarray, dist: np.ndarray,
-                          lanes: bool) -> int:
+                          weighted: bool) -> int:
         """Index into path (L,) of the farthest cell whose centre is in sight of origin;
-        dist (N,) m: the route's cost to go from every cell; lanes: a line of sight must
-        keep to the lanes too (:meth:`_in_sight`)."""
+        dist (N,) m: the route's cost to go from every cell; weighted: a line of sight must
+        be no dearer than the route too (:meth:`_in_sight`)."""
         centres = np.column_stack((path % self._free.shape[1],
                                    path // self._free.shape[1])) + 0.5
         start_cost = float(dist[path[0]])
         for stop in range(path.shape[0], 0, -_LOS_BATCH):
             lo = max(0, stop - _LOS_BATCH)
             seen = np.flatnonzero(self._in_sight(origin, start_cost, centres[lo:stop],
-                                                 dist[path[lo:stop]], lanes))
+                                                 dist[path[lo:stop]], weighted))
             if seen.size:
                 return lo + int(seen[-1])
         return 0  # the start cell: origin lies in it, so it is always in sight
@@ -359,4 +364,5 @@ def make_route(params: RouteParams, r_inflated: float) -> Route | None:
                       params.map_file, params.resolution_m, params.margin_m,
                       r_inflated + params.extra_clearance_m, params.allow_unknown)
     return None if grid is None else Route(grid, params.advance_m,
-                                           params.lane_rule(r_inflated))
+                                           params.lane_rule(r_inflated),
+                                           params.clearance_rule())

@@ -259,7 +259,10 @@ def test_inflated_cells_are_exactly_the_cells_within_clearance(occupied, clearan
 # -- (c) the U-trap --------------------------------------------------------------------------
 
 def _u_route(extra: float = 0.05) -> Route:
-    p = NavigatorParams(route=RouteParams(segments=ROOM + U_TRAP, extra_clearance_m=extra))
+    """The U-trap's shortest route (no clearance cost: the field is checked against the
+    plain brute-force Dijkstra)."""
+    p = NavigatorParams(route=RouteParams(segments=ROOM + U_TRAP, extra_clearance_m=extra,
+                                          clearance_cost=0.0))
     route = make_route(p.route, p.r_inflated)
     assert route is not None
     return route

@@ -1,5 +1,6 @@
-"""Lanes: the wrong-side test and the lane field against brute force, the segment cost
-against dense sampling, and robots keeping right through a door and along a wall."""
+"""Lanes and step weights: the wrong-side test against brute force, the weighted field (lanes
+and clearance) against a brute-force Dijkstra, the segment cost against dense sampling, and
+robots keeping right through a door and along a wall."""
 
 from __future__ import annotations
 
@@ -14,9 +15,10 @@ from test_route import _MOVES, _brute_dijkstra
 
 from agent.errors import InvalidParamsError
 from agent.params import NavigatorParams
-from agent.route.lanes import LaneField, LaneRule, lane_graph
+from agent.route.lanes import LaneField, LaneRule
 from agent.route.params import RouteParams
-from agent.route.plan import distance_field, lane_sight, make_route, route_cells
+from agent.route.plan import distance_field, make_route, route_cells, weighted_sight
+from agent.route.weights import ClearanceRule, StepWeights
 from deploy.run.offline import run_offline
 from schemas.scenario import scenario_from_mapping
 
@@ -67,27 +69,43 @@ def test_wrong_side_matches_brute_force(occupied, offset, reach) -> None:
                 assert got == want, (i, j, di, dj)
 
 
-def _lane_factor(field: LaneField, cost: float):
-    """The lane multiplier of a step (di, dj) from cell a, for test_route's oracle."""
+def _brute_clearance(occupied: np.ndarray, i: int, j: int, res: float,
+                     rule: ClearanceRule) -> float:
+    """The clearance term of cell (i, j) by enumeration: its centre's distance to the
+    nearest occupied cell's centre, less one cell, against the rule's distance."""
+    occ = np.argwhere(occupied).astype(float)
+    beyond = (float(np.min(np.hypot(occ[:, 0] - i, occ[:, 1] - j))) - 1.0) * res
+    return rule.cost * min(max(1.0 - beyond / rule.distance_m, 0.0), 1.0)
+
+
+def _step_factor(field: LaneField, cost: float, occupied: np.ndarray, res: float,
+                 clearance: ClearanceRule):
+    """The cost per metre of a step (di, dj) from cell a, for test_route's oracle: the
+    lanes' wrong side (tested against enumeration above) plus the clearance term."""
     def factor(a: tuple[int, int], di: int, dj: int) -> float:
         n = math.hypot(di, dj)
         wrong = field.wrong_side(np.array([a[0]]), np.array([a[1]]), np.array([dj / n]),
                                  np.array([di / n]))[0]
-        return 1.0 + cost * wrong
+        return 1.0 + cost * wrong + _brute_clearance(occupied, a[0], a[1], res, clearance)
     return factor
 
 
 @settings(max_examples=100, deadline=None)
-@given(occupied=_grids(), cost=st.floats(0.0, 5.0), data=st.data())
-def test_lane_field_and_route_match_brute_force_dijkstra(occupied, cost, data) -> None:
+@given(occupied=_grids(), cost=st.floats(0.0, 5.0), clear=st.floats(0.0, 5.0),
+       clear_m=st.floats(0.02, 0.3), data=st.data())
+def test_weighted_field_and_route_match_brute_force_dijkstra(occupied, cost, clear, clear_m,
+                                                             data) -> None:
     res = 0.05
     free = ~occupied
-    field = LaneField(occupied, res, LaneRule(cost, 0.08, 0.3))
+    lanes, clearance = LaneRule(cost, 0.08, 0.3), ClearanceRule(clear, clear_m)
+    field = LaneField(occupied, res, lanes)
+    weights = StepWeights(occupied, res, lanes, clearance)
     cells = np.argwhere(free)
     src = tuple(cells[data.draw(st.integers(0, len(cells) - 1))])
     nx = free.shape[1]
-    dist, pred = distance_field(lane_graph(free, res, field), src[0] * nx + src[1], True)
-    want = _brute_dijkstra(free, src, res, _lane_factor(field, cost))
+    dist, pred = distance_field(weights.graph(free, res), src[0] * nx + src[1], True)
+    factor = _step_factor(field, cost, occupied, res, clearance)
+    want = _brute_dijkstra(free, src, res, factor)
     got = dist.reshape(free.shape)
     assert np.array_equal(np.isinf(got), np.isinf(want))
     np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], atol=1e-12)
@@ -99,22 +117,24 @@ def test_lane_field_and_route_match_brute_force_dijkstra(occupied, cost, data) -
     total = 0.0
     for a, b in itertools.pairwise(path):
         di, dj = int(b[0] - a[0]), int(b[1] - a[1])
-        n = math.hypot(di, dj)
-        wrong = field.wrong_side(a[:1], a[1:], np.array([dj / n]), np.array([di / n]))[0]
-        total += res * n * (1.0 + cost * wrong)
+        total += res * math.hypot(di, dj) * factor((int(a[0]), int(a[1])), di, dj)
     assert total == pytest.approx(want[start], abs=1e-9)
 
 
 @settings(max_examples=150, deadline=None)
 @given(occupied=_grids(max_side=12), data=st.data())
 def test_segment_cost_matches_dense_sampling(occupied, data) -> None:
-    res, cost = 0.1, 3.0
+    res, cost, clearance = 0.1, 3.0, ClearanceRule(2.0, 0.25)
     ny, nx = occupied.shape
     field = LaneField(occupied, res, LaneRule(cost, 0.15, 0.35))
+    weights = StepWeights(occupied, res, LaneRule(cost, 0.15, 0.35), clearance)
+    extra = np.array([[0.0 if occupied[i, j] else _brute_clearance(occupied, i, j, res,
+                                                                     clearance)
+                       for j in range(nx)] for i in range(ny)])
     coord = st.tuples(st.floats(0.0, nx, exclude_max=True), st.floats(0.0, ny, exclude_max=True))
     a = np.array(data.draw(coord))
     targets = np.array(data.draw(st.lists(coord, min_size=1, max_size=5)))
-    _, got = lane_sight(occupied, field, res, a, targets)
+    _, got = weighted_sight(occupied, weights, res, a, targets)
     t = (np.arange(40_000) + 0.5) / 40_000
     for b, c in zip(targets, got, strict=True):
         span = b - a
@@ -127,9 +147,10 @@ def test_segment_cost_matches_dense_sampling(occupied, data) -> None:
         i = np.clip(np.floor(pts[:, 1]).astype(int), 0, ny - 1)
         j = np.clip(np.floor(pts[:, 0]).astype(int), 0, nx - 1)
         wrong = field.wrong_side(i, j, np.full(i.shape, d[0]), np.full(i.shape, d[1]))
-        want = length * float(np.mean(1.0 + cost * wrong))
+        want = length * float(np.mean(1.0 + cost * wrong + extra[i, j]))
         # a sample's cell is wrong only within a few samples of a grid line
-        assert c == pytest.approx(want, abs=length * cost * 8 * (nx + ny) / t.size + 1e-9)
+        top = cost + clearance.cost
+        assert c == pytest.approx(want, abs=length * top * 8 * (nx + ny) / t.size + 1e-9)
 
 
 def test_lane_rule_checks_its_values_and_params_derive_the_offset() -> None:
@@ -168,13 +189,13 @@ def _door_crossing(route_params: RouteParams, start: tuple[float, float],
 
 @pytest.mark.parametrize("start_y", [-0.8, 0.0, 0.8])
 def test_routes_through_a_door_keep_right(start_y: float) -> None:
-    lanes = RouteParams(segments=ROOM + WALL, lane_cost=2.0)
+    lanes = RouteParams(segments=ROOM + WALL, lane_cost=2.0, clearance_cost=0.0)
     offset = NavigatorParams().r_inflated
     east = _door_crossing(lanes, (-2.5, start_y), (2.5, -start_y))
     west = _door_crossing(lanes, (2.5, start_y), (-2.5, -start_y))
     # heading east the right is south; each keeps offset_m clear of the door's middle
     assert east <= -offset + 0.05 and west >= offset - 0.05
-    shortest = RouteParams(segments=ROOM + WALL, lane_cost=0.0)
+    shortest = RouteParams(segments=ROOM + WALL, lane_cost=0.0, clearance_cost=0.0)
     if start_y != 0.0:  # without lanes the two routes along one side share its door post
         assert _door_crossing(shortest, (-2.5, start_y), (2.5, start_y)) == pytest.approx(
             _door_crossing(shortest, (2.5, start_y), (-2.5, start_y)), abs=0.051)
@@ -183,7 +204,8 @@ def test_routes_through_a_door_keep_right(start_y: float) -> None:
 def test_a_wall_is_kept_on_the_right() -> None:
     """A wall along y = 0, robots 0.45 m north of it: going east (wall on the right) the
     route stays close; going west it keeps reach_m (0.6 m, beyond the inflation) away."""
-    wall = RouteParams(segments=[*ROOM, (-2.0, 0.0, 2.0, 0.0)], lane_cost=2.0)
+    wall = RouteParams(segments=[*ROOM, (-2.0, 0.0, 2.0, 0.0)], lane_cost=2.0,
+                       clearance_cost=0.0)
     east = _door_crossing(wall, (-1.5, 0.45), (1.5, 0.45))
     west = _door_crossing(wall, (1.5, 0.45), (-1.5, 0.45))
     inflation = NavigatorParams().r_inflated + RouteParams().extra_clearance_m
@@ -197,7 +219,7 @@ def _door_scenario(lane_cost: float) -> dict:
         "world": {"bounds": [-4.0, -3.0, 4.0, 3.0], "walls": True, "obstacles": [
             {"kind": "segment", "x1": x1, "y1": y1, "x2": x2, "y2": y2}
             for x1, y1, x2, y2 in WALL]},
-        "agent": {"route": {"lane_cost": lane_cost}},
+        "agent": {"route": {"lane_cost": lane_cost, "clearance_cost": 0.0}},
         "robots": [{"id": "e", "start": [2.5, -0.8, math.pi], "goal": [-2.5, -0.8]}],
     }
 
