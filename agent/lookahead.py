@@ -32,7 +32,6 @@ __all__ = [
     "contact_times",
     "drives_towards",
     "movers_in_scan_frame",
-    "people_in_reach",
 ]
 
 #: number of intervals the look-ahead is cut into (the relative motion is linear in each;
@@ -198,30 +197,23 @@ def _reads_as_person(speed: np.ndarray, std: np.ndarray, confirmed: np.ndarray,
     return confirmed & (speed > PERSON_SPEED_FACTOR * v_max) & (speed - std > v_max)
 
 
-def people_in_reach(tracks: TrackSnapshot | None, stamp: float, v_max: float,
-                    horizon_s: float) -> PeopleInReach:
-    """The people of a scan at ``stamp`` by that scan alone (no memory; :class:`PeopleWatch`
-    adds it): confirmed tracks faster than ``PERSON_SPEED_FACTOR v_max`` (m/s) and, by one
-    sigma of their speed uncertainty, faster than any robot of the fleet (``v_max``). Each
-    with the gap (m) it closes in ``horizon_s`` at its speed plus two sigma."""
-    return PeopleWatch(v_max, horizon_s, memory_s=0.0).update(tracks, stamp)
-
-
 class PeopleWatch:
     """The people near the robot, scan after scan, with a memory of who is a person.
 
-    A confirmed track that read as a person (:func:`people_in_reach`'s test) in
+    A confirmed track that read as a person (confirmed, faster than ``PERSON_SPEED_FACTOR
+    v_max`` m/s and, by one sigma of its speed uncertainty, than any robot of the fleet) in
     ``PERSON_MEMORY_SCANS`` scans stays one for ``memory_s`` after it last did, while it
     lives: its velocity may lag a turn, so its reach uses the larger of its speed now and
     the speed it last read as a person at, plus two sigma, and its velocity is doubted by
-    two sigma (:func:`drives_towards`). ``memory_s`` = 0 is the test of one scan alone."""
+    two sigma (:func:`drives_towards`); each with the gap (m) it closes in ``horizon_s`` at
+    that speed plus two sigma. ``memory_s`` = 0 is the test of one scan alone."""
 
     def __init__(self, v_max: float, horizon_s: float,
                  memory_s: float = PERSON_MEMORY_S) -> None:
         if not (0.0 < v_max < math.inf and 0.0 <= horizon_s < math.inf
                 and 0.0 <= memory_s < math.inf):
-            raise InvalidParamsError(f"need v_max > 0, horizon_s >= 0, memory_s >= 0; got {v_max}, "
-                             f"{horizon_s}, {memory_s}")
+            raise InvalidParamsError(f"need v_max > 0, horizon_s >= 0, memory_s >= 0; "
+                                     f"got {v_max}, {horizon_s}, {memory_s}")
         self._v_max = v_max
         self._horizon_s = horizon_s
         self._memory_s = memory_s

@@ -143,15 +143,16 @@ def _clear(occupied: np.ndarray, cells: np.ndarray, frac: np.ndarray,
     return ~np.any(hit & (frac > 0.0), axis=1)
 
 
-def weighted_sight(occupied: np.ndarray, weights: StepWeights, resolution: float,
-                   origin: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def weighted_sight(occupied: np.ndarray, weights: StepWeights, origin: np.ndarray,
+                   targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`line_of_sight` of each target (K,) bool, and the weighted length (K,) m of the
     segment to it (:meth:`agent.route.weights.StepWeights.segment_cost`)."""
     cells, frac, inside, span = _pieces(origin, targets, occupied.shape)
     seen = _clear(occupied, cells, frac, inside)
     length = np.hypot(span[:, 0], span[:, 1])
     direction = span / np.maximum(length, 1e-12)[:, None]
-    cost = weights.segment_cost(cells, frac * (length * resolution)[:, None], direction)
+    cost = weights.segment_cost(cells, frac * (length * weights.resolution)[:, None],
+                                direction)
     return seen, cost
 
 
@@ -226,7 +227,7 @@ class Route:
             if self._weights is None or not keep_weights:
                 self._weights = StepWeights(grid.occupied, grid.resolution, self._lane_rule,
                                             self._clearance)
-            self._graph = self._weights.graph(self._free, grid.resolution)
+            self._graph = self._weights.graph(self._free)
         self._dist: np.ndarray | None = None  # None: not computed yet for this grid and goal
         self._pred: np.ndarray | None = None
         self._routable = False
@@ -332,8 +333,7 @@ class Route:
         keeps off)."""
         if self._weights is None or not weighted:
             return line_of_sight(self._grid.occupied, origin, targets)
-        seen, straight = weighted_sight(self._grid.occupied, self._weights,
-                                        self._grid.resolution, origin, targets)
+        seen, straight = weighted_sight(self._grid.occupied, self._weights, origin, targets)
         # a cell's width of slack: origin is anywhere in its cell, the route from its centre
         return seen & (straight <= start_cost - costs + self._grid.resolution)
 

@@ -59,6 +59,7 @@ class StepWeights:
     def __init__(self, occupied: np.ndarray, resolution: float, lanes: LaneRule | None,
                  clearance: ClearanceRule | None) -> None:
         self._shape = occupied.shape
+        self._resolution = resolution
         self._lanes = (LaneField(occupied, resolution, lanes)
                        if lanes is not None and lanes.cost > 0.0 else None)
         self._extra = np.zeros(self._shape)
@@ -68,6 +69,11 @@ class StepWeights:
                                                    0.0, 1.0)
             self._extra[occupied] = 0.0  # never stepped from: no cost to carry
         self._extra.setflags(write=False)
+
+    @property
+    def resolution(self) -> float:
+        """m per cell of the grid the weights were made for."""
+        return self._resolution
 
     @property
     def extra(self) -> np.ndarray:
@@ -93,7 +99,7 @@ class StepWeights:
         dy = np.broadcast_to(direction[:, 1:], cells.shape)
         return (lengths * self.factor(i, j, dx, dy)).sum(axis=1)
 
-    def graph(self, free: np.ndarray, resolution: float) -> csr_matrix:
+    def graph(self, free: np.ndarray) -> csr_matrix:
         """Sparse (N, N) graph, N = ny nx, of the (ny, nx) bool grid for a shortest-path
         search *from the goal*: entry (b, a) is the cost (m) of the step from a to b, its
         length times :meth:`factor` at a. Steps join 8-neighbours, a diagonal one only when
@@ -114,7 +120,7 @@ class StepWeights:
                                  np.full(a.shape, di / norm))
             rows.append(a + di * nx + dj)
             cols.append(a)
-            weights.append(resolution * norm * factor)
+            weights.append(self._resolution * norm * factor)
         return csr_matrix((np.concatenate(weights),
                            (np.concatenate(rows), np.concatenate(cols))),
                           shape=(ny * nx, ny * nx))

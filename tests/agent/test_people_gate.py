@@ -22,7 +22,6 @@ from agent.lookahead import (
     PeopleInReach,
     PeopleWatch,
     drives_towards,
-    people_in_reach,
 )
 from agent.navigator import Navigator
 from agent.params import NavigatorParams
@@ -32,6 +31,11 @@ from agent.scan import ScanInput
 from schemas.messages import LaserScan, Pose2D
 
 R_BODY = 0.105
+
+
+def people_in_reach(tracks, stamp, v_max, horizon_s):
+    """The people of one scan alone: a watch without memory."""
+    return PeopleWatch(v_max, horizon_s, memory_s=0.0).update(tracks, stamp)
 
 
 def _tracks(positions, velocities, confirmed=None, speed_std=0.1) -> TrackSnapshot:

@@ -103,7 +103,7 @@ def test_weighted_field_and_route_match_brute_force_dijkstra(occupied, cost, cle
     cells = np.argwhere(free)
     src = tuple(cells[data.draw(st.integers(0, len(cells) - 1))])
     nx = free.shape[1]
-    dist, pred = distance_field(weights.graph(free, res), src[0] * nx + src[1], True)
+    dist, pred = distance_field(weights.graph(free), src[0] * nx + src[1], True)
     factor = _step_factor(field, cost, occupied, res, clearance)
     want = _brute_dijkstra(free, src, res, factor)
     got = dist.reshape(free.shape)
@@ -134,7 +134,7 @@ def test_segment_cost_matches_dense_sampling(occupied, data) -> None:
     coord = st.tuples(st.floats(0.0, nx, exclude_max=True), st.floats(0.0, ny, exclude_max=True))
     a = np.array(data.draw(coord))
     targets = np.array(data.draw(st.lists(coord, min_size=1, max_size=5)))
-    _, got = weighted_sight(occupied, weights, res, a, targets)
+    _, got = weighted_sight(occupied, weights, a, targets)
     t = (np.arange(40_000) + 0.5) / 40_000
     for b, c in zip(targets, got, strict=True):
         span = b - a
