@@ -74,6 +74,7 @@ def test_every_fault_at_once_in_lockstep_completes_and_matches_the_in_process_ru
     assert metrics["uncertified_motion_s"] == 0.0  # late and lost poses included
     sim_log = (out / "logs" / "sim_world.log").read_text()
     assert "lockstep: no" not in sim_log  # never waited for an answer that could not come
+    assert "starting without agents" not in sim_log  # every agent was there from step one
     # the faults were really on: the agents counted what the wire did to their input
     rejected = json.loads((out / "metrics.json").read_text())["messages"]["rejected"]
     assert rejected > 0
@@ -85,7 +86,13 @@ def test_every_fault_at_once_in_lockstep_completes_and_matches_the_in_process_ru
     offline = run_offline(scenario, keep_trajectory=True)
     assert offline.faults["scan/lost"] > 0 and offline.faults["pose/teleported"] > 0
     assert len(offline.trajectory) > 2000
-    assert rows[: len(offline.trajectory)] == offline.trajectory
+    # sim_world may write rows past the in-process run's end (it stops on its own clock)
+    pairs = zip(rows[: len(offline.trajectory)], offline.trajectory, strict=False)
+    first = next((i for i, (a, b) in enumerate(pairs) if a != b), None)
+    assert first is None and len(rows) >= len(offline.trajectory), (
+        f"{len(rows)} rows against {len(offline.trajectory)}; first difference at row {first}: "
+        f"{rows[first] if first is not None else None} against "
+        f"{offline.trajectory[first] if first is not None else None}\n{sim_log[-1500:]}")
 
 
 @pytest.mark.parametrize("pose_faults", [{"delay_s": 0.2, "jitter_s": 0.1},
