@@ -3,12 +3,13 @@
 The invariant set certifies one planning period; a person 3 m away walking straight at the
 robot is outside it for seconds and then suddenly everywhere. Here every mover (a confirmed
 moving track of the robot's own perception) walks on at its estimated velocity, its clearance
-growing with its speed uncertainty, and the robot drives straight to each candidate waypoint
-at v_max and waits there. :func:`contact_times` gives, per candidate, the first time within
-the look-ahead that the two come closer than the clearance. The planner uses it only to choose
-among waypoints it has already certified (agent/planner.py), and, when no certified waypoint
-exists, to choose an escape that keeps the static constraints (deploy/docs/navigator.md,
-"Looking ahead and escaping").
+growing with its speed uncertainty, and the robot (after turning to it, when asked) drives
+straight to each candidate waypoint at v_max and waits there. :func:`contact_times` gives, per
+candidate, the first time within the look-ahead that the two come closer than the clearance.
+The planner uses it only to choose among waypoints it has already certified (agent/planner.py:
+the greedy rule's, or a dodge out of a walker's way), and, when no certified waypoint exists,
+to choose an escape that keeps the static constraints (deploy/docs/navigator.md, "Looking
+ahead, dodging and escaping").
 """
 
 from __future__ import annotations
@@ -72,7 +73,16 @@ class Movers:
 
     def faster_than(self, speed: float) -> Movers:
         """The movers moving faster than ``speed`` m/s."""
-        keep = np.hypot(self.velocities[:, 0], self.velocities[:, 1]) > speed
+        return self._keep(np.hypot(self.velocities[:, 0], self.velocities[:, 1]) > speed)
+
+    def people(self, v_max: float) -> Movers:
+        """The movers that read as people beside a fleet of robots of ``v_max`` m/s (the
+        rule of :class:`PeopleWatch`, on this scan alone)."""
+        speed = np.hypot(self.velocities[:, 0], self.velocities[:, 1])
+        return self._keep(_reads_as_person(speed, self.speed_std,
+                                           np.ones(speed.shape, dtype=bool), v_max))
+
+    def _keep(self, keep: np.ndarray) -> Movers:
         return Movers(self.positions[keep], self.velocities[keep], self.radii[keep],
                       self.speed_std[keep])
 
@@ -97,16 +107,19 @@ def movers_in_scan_frame(tracks: TrackSnapshot | None, pose: np.ndarray,
 
 
 def contact_times(basis: np.ndarray, reach: np.ndarray, movers: Movers, clearance: float,
-                  v_robot: float, lookahead_s: float) -> np.ndarray:
+                  v_robot: float, lookahead_s: float,
+                  delay: np.ndarray | None = None) -> np.ndarray:
     """First predicted contact time (s) per candidate; inf when none within ``lookahead_s``.
 
     basis (N, 3) rows ``[cos, sin, 1]`` of the candidate directions; reach (N,) m: the
-    waypoint ``reach_n u_n``; clearance (m): the robot's radius plus margin. The robot moves
-    ``q(t) = min(v_robot t, reach_n) u_n``; mover k is at ``P_k + V_k t`` with radius
-    ``r_k + 2 sigma_k t``; contact is ``|q - P_k(t)| <= clearance + r_k + 2 sigma_k t``.
-    The look-ahead is cut into intervals, each split where the robot stops; in every piece
-    the relative motion and the clearance are linear in time, and the first contact in it
-    is solved for exactly.
+    waypoint ``reach_n u_n``; clearance (m): the robot's radius plus margin; delay (N,) s,
+    default 0: how long the robot stands before it sets off (the turn towards the
+    direction). The robot moves ``q(t) = clip(v_robot (t - delay_n), 0, reach_n) u_n``;
+    mover k is at ``P_k + V_k t`` with radius ``r_k + 2 sigma_k t``; contact is
+    ``|q - P_k(t)| <= clearance + r_k + 2 sigma_k t``. The look-ahead is cut into
+    intervals, each split where the robot sets off and where it stops; in every piece the
+    relative motion and the clearance are linear in time, and the first contact in it is
+    solved for exactly.
     """
     n = basis.shape[0]
     out = np.full(n, np.inf)
@@ -120,16 +133,20 @@ def contact_times(basis: np.ndarray, reach: np.ndarray, movers: Movers, clearanc
     reach = reach[:, None]
     # finer near now, where a contact is urgent and an escape gains fractions of a second
     times = lookahead_s * np.linspace(0.0, 1.0, _STEPS + 1) ** 2
-    t_stop = reach / v_robot if v_robot > 0.0 else np.zeros_like(reach)  # (N, 1) s
+    t_go = (np.zeros_like(reach) if delay is None
+            else np.asarray(delay, dtype=np.float64)[:, None])
+    t_stop = t_go + (reach / v_robot if v_robot > 0.0 else np.zeros_like(reach))  # (N, 1) s
 
     def relative(t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        s = np.minimum(v_robot * t, reach)
+        s = np.clip(v_robot * (t - t_go), 0.0, reach)
         return s * ux - (px + vx * t), s * uy - (py + vy * t)
 
     for ta, tb in itertools.pairwise(times.tolist()):
-        # split at the robot's stop, where its motion bends: both pieces are then linear
+        # split where the robot sets off and where it stops, where its motion bends: every
+        # piece is then linear
+        tg = np.clip(t_go, ta, tb)
         tm = np.clip(t_stop, ta, tb)
-        for t0, t1 in ((ta, tm), (tm, tb)):
+        for t0, t1 in ((ta, tg), (tg, tm), (tm, tb)):
             ax, ay = relative(t0)
             bx, by = relative(t1)
             span = t1 - t0

@@ -25,7 +25,7 @@ from schemas.angles import wrap_angle
 __all__ = ["STATUSES", "PlanResult", "Planner", "validate_goal"]
 
 #: every value of PlanResult.status
-STATUSES = ("ok", "latched", "holding", "margin_relaxed", "stalled", "escape")
+STATUSES = ("ok", "latched", "holding", "margin_relaxed", "stalled", "escape", "dodge")
 
 _ORIGIN_POSE = np.zeros(3)
 #: longest move (m) the stall fallback takes in one planning instance
@@ -212,6 +212,9 @@ class Planner:
 
         goal_norm = float(math.hypot(g[0], g[1]))
         if D[goal_idx] >= goal_norm:
+            dodge = self._dodge(D, directions, basis, bearing, movers, goal_idx, goal_norm)
+            if dodge is not None:
+                return self._dodged(directions, D, dodge)
             # exact latch: W = T itself, not s*u with its rounding
             waypoint, dist = g.copy(), 0.0
             status = "latched" if status == "ok" else status
@@ -224,8 +227,12 @@ class Planner:
                 c, s_ = math.cos(-math.radians(p.yield_angle_deg)), math.sin(
                     -math.radians(p.yield_angle_deg))
                 aim = np.array([c * g[0] - s_ * g[1], s_ * g[0] + c * g[1]])
-            n, s, _ = closest_on_rays(directions, D, aim, basis=basis,
-                                      allowed=self._clear_ahead(D, aim, basis, movers))
+            allowed = self._clear_ahead(D, aim, basis, movers)
+            n, s, _ = closest_on_rays(directions, D, aim, basis=basis, allowed=allowed)
+            dodge = (self._dodge(D, directions, basis, bearing, movers, n, s)
+                     if allowed is None else None)
+            if dodge is not None:
+                return self._dodged(directions, D, dodge)
             if status == "margin_relaxed" and s == 0.0:
                 # crowded, and no move away from the close points gains towards the goal:
                 # back away as far as the relaxed set allows
@@ -271,6 +278,55 @@ class Planner:
         # a move, not a wait: standing still is what gets the robot walked into
         clear = np.isinf(ttc) & (reach > 0.0)
         return clear if clear.any() else None
+
+    def _dodge(self, D: np.ndarray, directions: np.ndarray, basis: np.ndarray, bearing: float,
+               movers: Movers | None, n: int, s: float) -> tuple[int, float] | None:
+        """Ray and distance (m) of a certified move that no person is predicted to meet over
+        the look-ahead, when the greedy waypoint (ray ``n``, ``s`` m) is: or None.
+
+        The greedy rule only looks along each ray as far as the goal's projection, so a
+        robot whose goal lies across a walker's line has no move that keeps clear of them
+        and stands (or drives on) where they walk. Here every ray is a move of up to
+        ``dodge_step_m`` within its D, the robot setting off once it has turned to it
+        (forward, or backward unless forward-only, at w_max); the longest towards the goal
+        of those no person meets is taken. Every waypoint is within D: the certificate is
+        untouched (deploy/docs/navigator.md, "Looking ahead, dodging and escaping")."""
+        p = self._p
+        if movers is None or p.lookahead_s <= 0.0 or p.dodge_step_m <= 0.0:
+            return None
+        people = movers.people(p.v_max)
+        if len(people) == 0:
+            return None
+        delay = self._turn_time(directions)
+        greedy = contact_times(basis[n:n + 1], np.array([s]), people, p.r_inflated, p.v_max,
+                               p.lookahead_s, delay[n:n + 1])[0]
+        if math.isinf(greedy):
+            return None
+        reach = np.minimum(D, p.dodge_step_m)
+        ttc = contact_times(basis, reach, people, p.r_inflated, p.v_max, p.lookahead_s, delay)
+        clear = np.isinf(ttc) & (reach > 0.0)
+        if not clear.any():
+            return None
+        rel = wrap_angle(directions - bearing)
+        score = np.where(clear, reach * (2.0 + np.cos(rel)), -np.inf)
+        best = int(score.argmax())
+        return best, float(reach[best])
+
+    def _dodged(self, directions: np.ndarray, D: np.ndarray,
+                dodge: tuple[int, float]) -> PlanResult:
+        n, s = dodge
+        waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
+        return PlanResult(directions, D, waypoint, s, "dodge", choose_reverse(
+            _ORIGIN_POSE, waypoint, self._p.forward_only))
+
+    def _turn_time(self, directions: np.ndarray) -> np.ndarray:
+        """(N,) s the robot turns in place at w_max before it drives along each direction of
+        the scan frame (x ahead): forward, or backward unless forward-only."""
+        p = self._p
+        turn = np.abs(wrap_angle(directions))
+        if not p.forward_only:
+            turn = np.minimum(turn, math.pi - turn)
+        return turn / p.w_max
 
     def _escape(self, ms: MeasurementSet, directions: np.ndarray, basis: np.ndarray,
                 bearing: float, movers: Movers | None) -> PlanResult | None:

@@ -306,7 +306,7 @@ class PlanInfo(Message):
     waypoint_y: Finite
     radius: NonNeg
     mode: Literal["forward", "reverse"]
-    status: Literal["ok", "latched", "holding", "margin_relaxed", "stalled", "escape"]
+    status: Literal["ok", "latched", "holding", "margin_relaxed", "stalled", "escape", "dodge"]
     directions: Annotated[np.ndarray, F32Array(MAX_BEAMS, finite=True)]
     D: Annotated[np.ndarray, F32Array(MAX_BEAMS, finite=True, nonneg=True)]
     compute_ms: NonNeg

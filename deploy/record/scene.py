@@ -92,6 +92,7 @@ _STATUS_COLOURS: Final[dict[str, Color]] = {
     "margin_relaxed": Color(r=0.9, g=0.4, b=0.1, a=0.9),
     "stalled": Color(r=0.9, g=0.1, b=0.1, a=0.9),
     "escape": Color(r=0.7, g=0.2, b=0.8, a=0.9),
+    "dodge": Color(r=0.1, g=0.8, b=0.8, a=0.9),
 }
 
 

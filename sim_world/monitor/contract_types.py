@@ -19,7 +19,8 @@ KINDS: tuple[ViolationKind, ...] = (
     "left_set", "body_entered", "static_overlap", "moved_while_holding")
 #: events listed in :meth:`ContractMonitor.summary` (counts are always complete)
 MAX_LISTED_EVENTS = 100
-STATUSES = frozenset({"ok", "latched", "holding", "margin_relaxed", "stalled", "escape"})
+STATUSES = frozenset({"ok", "latched", "holding", "margin_relaxed", "stalled", "escape",
+                      "dodge"})
 MODES = frozenset({"forward", "reverse"})
 
 

@@ -226,7 +226,8 @@ def test_mcap_holds_json_and_scene_channels_with_their_schemas_and_counts(tmp_pa
     assert raw[0]["ranges"] == [1.0, None, 2.0, 3.0]  # JSON has no inf: null
 
 
-@pytest.mark.parametrize("status", ["ok", "latched", "holding", "margin_relaxed", "stalled"])
+@pytest.mark.parametrize("status", ["ok", "latched", "holding", "margin_relaxed", "stalled",
+                                    "escape", "dodge"])
 def test_every_plan_status_has_a_colour(status: str):
     (entity,) = _proto(scene.plan_update("r1", _plan(0, 0, 1, 0, 0, status=status))).entities
     assert entity.lines[0].color.a > 0
