@@ -21,7 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.errors import InvalidParamsError
+from agent.params import NavigatorParams
 from agent.perception.pipeline import TrackSnapshot
+from schemas.angles import wrap_angle
 
 __all__ = [
     "PERSON_MEMORY_S",
@@ -31,8 +33,10 @@ __all__ = [
     "PeopleInReach",
     "PeopleWatch",
     "contact_times",
+    "dodge_move",
     "drives_towards",
     "movers_in_scan_frame",
+    "turn_times",
 ]
 
 #: number of intervals the look-ahead is cut into (the relative motion is linear in each;
@@ -156,6 +160,47 @@ def contact_times(basis: np.ndarray, reach: np.ndarray, movers: Movers, clearanc
                           axis=1)  # inf where no pair meets
             out = np.where(np.isinf(out), when, out)
     return out
+
+
+def turn_times(directions: np.ndarray, w_max: float, forward_only: bool) -> np.ndarray:
+    """(N,) s a robot turns in place at ``w_max`` rad/s before it drives along each of
+    ``directions`` (N,) rad of its own frame (x ahead): forward, or backward unless
+    ``forward_only``."""
+    turn = np.abs(wrap_angle(directions))
+    if not forward_only:
+        turn = np.minimum(turn, math.pi - turn)
+    return turn / w_max
+
+
+def dodge_move(basis: np.ndarray, directions: np.ndarray, D: np.ndarray, bearing: float,
+               people: Movers, greedy: tuple[int, float],
+               params: NavigatorParams) -> tuple[int, float] | None:
+    """Ray and distance (m) of a certified move that no person is predicted to meet over the
+    look-ahead, when the greedy waypoint (ray ``greedy[0]``, ``greedy[1]`` m) is; or None.
+
+    The greedy rule looks along each ray only as far as the goal's projection, so a robot
+    whose goal lies across a walker's line has no move there that keeps clear of them and
+    stands (or drives on) where they walk. Here every ray is a move of up to
+    ``params.dodge_step_m`` within its D (N,) m, the robot setting off once it has turned to
+    it (:func:`turn_times`); the longest towards the goal (``bearing`` rad) of those no person
+    meets is taken. Every waypoint is within D: the certificate is untouched
+    (deploy/docs/navigator.md, "Looking ahead, dodging and escaping")."""
+    if len(people) == 0:
+        return None
+    p = params
+    delay = turn_times(directions, p.w_max, p.forward_only)
+    n, s = greedy
+    if math.isinf(contact_times(basis[n:n + 1], np.array([s]), people, p.r_inflated, p.v_max,
+                                p.lookahead_s, delay[n:n + 1])[0]):
+        return None
+    reach = np.minimum(D, p.dodge_step_m)
+    ttc = contact_times(basis, reach, people, p.r_inflated, p.v_max, p.lookahead_s, delay)
+    clear = np.isinf(ttc) & (reach > 0.0)
+    if not clear.any():
+        return None
+    score = np.where(clear, reach * (2.0 + np.cos(wrap_angle(directions - bearing))), -np.inf)
+    best = int(score.argmax())
+    return best, float(reach[best])
 
 
 def _first_contact(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray,

@@ -16,7 +16,7 @@ from agent.constraints import compute_D, direction_basis
 from agent.controller import choose_reverse
 from agent.errors import InvalidGoalError
 from agent.liveness import JamPhase, JamResolver
-from agent.lookahead import PERSON_SPEED_FACTOR, Movers, contact_times
+from agent.lookahead import PERSON_SPEED_FACTOR, Movers, contact_times, dodge_move
 from agent.params import NavigatorParams
 from agent.scan import MeasurementSet, ScanInput, measurement_points, with_static_points
 from agent.waypoint import closest_on_rays, side_step
@@ -281,36 +281,12 @@ class Planner:
 
     def _dodge(self, D: np.ndarray, directions: np.ndarray, basis: np.ndarray, bearing: float,
                movers: Movers | None, n: int, s: float) -> tuple[int, float] | None:
-        """Ray and distance (m) of a certified move that no person is predicted to meet over
-        the look-ahead, when the greedy waypoint (ray ``n``, ``s`` m) is: or None.
-
-        The greedy rule only looks along each ray as far as the goal's projection, so a
-        robot whose goal lies across a walker's line has no move that keeps clear of them
-        and stands (or drives on) where they walk. Here every ray is a move of up to
-        ``dodge_step_m`` within its D, the robot setting off once it has turned to it
-        (forward, or backward unless forward-only, at w_max); the longest towards the goal
-        of those no person meets is taken. Every waypoint is within D: the certificate is
-        untouched (deploy/docs/navigator.md, "Looking ahead, dodging and escaping")."""
+        """:func:`agent.lookahead.dodge_move` out of the way of this scan's people, when the
+        dodge is on (``dodge_step_m`` > 0) and the greedy waypoint is ray ``n``, ``s`` m."""
         p = self._p
         if movers is None or p.lookahead_s <= 0.0 or p.dodge_step_m <= 0.0:
             return None
-        people = movers.people(p.v_max)
-        if len(people) == 0:
-            return None
-        delay = self._turn_time(directions)
-        greedy = contact_times(basis[n:n + 1], np.array([s]), people, p.r_inflated, p.v_max,
-                               p.lookahead_s, delay[n:n + 1])[0]
-        if math.isinf(greedy):
-            return None
-        reach = np.minimum(D, p.dodge_step_m)
-        ttc = contact_times(basis, reach, people, p.r_inflated, p.v_max, p.lookahead_s, delay)
-        clear = np.isinf(ttc) & (reach > 0.0)
-        if not clear.any():
-            return None
-        rel = wrap_angle(directions - bearing)
-        score = np.where(clear, reach * (2.0 + np.cos(rel)), -np.inf)
-        best = int(score.argmax())
-        return best, float(reach[best])
+        return dodge_move(basis, directions, D, bearing, movers.people(p.v_max), (n, s), p)
 
     def _dodged(self, directions: np.ndarray, D: np.ndarray,
                 dodge: tuple[int, float]) -> PlanResult:
@@ -318,15 +294,6 @@ class Planner:
         waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
         return PlanResult(directions, D, waypoint, s, "dodge", choose_reverse(
             _ORIGIN_POSE, waypoint, self._p.forward_only))
-
-    def _turn_time(self, directions: np.ndarray) -> np.ndarray:
-        """(N,) s the robot turns in place at w_max before it drives along each direction of
-        the scan frame (x ahead): forward, or backward unless forward-only."""
-        p = self._p
-        turn = np.abs(wrap_angle(directions))
-        if not p.forward_only:
-            turn = np.minimum(turn, math.pi - turn)
-        return turn / p.w_max
 
     def _escape(self, ms: MeasurementSet, directions: np.ndarray, basis: np.ndarray,
                 bearing: float, movers: Movers | None) -> PlanResult | None:
