@@ -64,6 +64,10 @@ def lookahead_point(position: np.ndarray, start: np.ndarray, goal: np.ndarray,
     return goal.copy() if s >= length else start + s * u
 
 
+#: m: a pursuit target closer than this is where the robot is
+_AT_TARGET_M = 1e-9
+
+
 def pure_pursuit(pose: np.ndarray, target: np.ndarray, goal_distance: float, v_max: float,
                  w_max: float, gains: DecoupledParams) -> tuple[float, float]:
     """(v m/s, omega rad/s) along the circular arc from pose (3,) through target (2,).
@@ -75,7 +79,9 @@ def pure_pursuit(pose: np.ndarray, target: np.ndarray, goal_distance: float, v_m
     """
     dx, dy = target[0] - pose[0], target[1] - pose[1]
     dist = math.hypot(dx, dy)
-    if dist == 0.0:
+    if not dist > _AT_TARGET_M:
+        # at the target; much closer, 2 sin(alpha) / l overflows (below ~1e-308 m) and
+        # the command would be NaN
         return 0.0, 0.0
     # math.remainder (exact), not wrap_angle: wrap_angle's rounding changes the runs' bits
     alpha = math.remainder(math.atan2(dy, dx) - float(pose[2]), _TWO_PI)

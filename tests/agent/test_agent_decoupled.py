@@ -96,6 +96,10 @@ def test_lookahead_is_beyond_the_closest_point_of_the_segment(pos, start, goal, 
 @settings(max_examples=100, deadline=None)
 @given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-math.pi, math.pi), point,
        st.floats(0.0, 5.0))
+# targets a subnormal distance away: the curvature overflowed and omega was NaN (the second
+# found by CI, 2026-12-21; the first by 30 000 examples drawn after it)
+@example(-5e-324, 5e-324, 0.0, np.array([0.0, 0.0]), 0.0)
+@example(0.0, 0.0, 1.0, np.array([0.0, 2.225073858507e-311]), 0.0)
 def test_pursuit_respects_the_limits_and_follows_the_arc_through_the_target(
         x, y, yaw, target, goal_distance) -> None:
     pose = np.array([x, y, yaw])
