@@ -146,11 +146,12 @@ def contact_times(basis: np.ndarray, reach: np.ndarray, movers: Movers, clearanc
         return s * ux - (px + vx * t), s * uy - (py + vy * t)
 
     for ta, tb in itertools.pairwise(times.tolist()):
-        # split where the robot sets off and where it stops, where its motion bends: every
-        # piece is then linear
-        tg = np.clip(t_go, ta, tb)
+        # split where the robot sets off (with a delay) and where it stops, where its motion
+        # bends: every piece is then linear
         tm = np.clip(t_stop, ta, tb)
-        for t0, t1 in ((ta, tg), (tg, tm), (tm, tb)):
+        pieces = ((ta, tm), (tm, tb)) if delay is None else (
+            (ta, np.clip(t_go, ta, tb)), (np.clip(t_go, ta, tb), tm), (tm, tb))
+        for t0, t1 in pieces:
             ax, ay = relative(t0)
             bx, by = relative(t1)
             span = t1 - t0

@@ -108,8 +108,7 @@ class NavigatorParams(BaseModel):
     #: the greedy waypoint is predicted to meet them (agent/planner.py; 0: no dodge). Off
     #: by default: over 10 seeds it took the lobby's contacts from 30 to 12 but made the
     #: lobby, humans_crossing and the hall 12-19% slower, and left walkers who walk straight
-    #: on as they were
-    #: (deploy/docs/comparison.md, "A dodge out of a walker's way")
+    #: on as they were (deploy/docs/comparison.md, "A dodge out of a walker's way")
     dodge_step_m: float = Field(0.0, ge=0.0, allow_inf_nan=False)
     stall_time_s: float = Field(4.0, gt=0.0, allow_inf_nan=False)
     #: seed of the robot's own Generator for the jam resolver's random waits (agent/liveness.py);

@@ -212,9 +212,9 @@ class Planner:
 
         goal_norm = float(math.hypot(g[0], g[1]))
         if D[goal_idx] >= goal_norm:
-            dodge = self._dodge(D, directions, basis, bearing, movers, goal_idx, goal_norm)
-            if dodge is not None:
-                return self._dodged(directions, D, dodge)
+            dodged = self._dodge(D, directions, basis, bearing, movers, goal_idx, goal_norm)
+            if dodged is not None:
+                return dodged
             # exact latch: W = T itself, not s*u with its rounding
             waypoint, dist = g.copy(), 0.0
             status = "latched" if status == "ok" else status
@@ -229,10 +229,10 @@ class Planner:
                 aim = np.array([c * g[0] - s_ * g[1], s_ * g[0] + c * g[1]])
             allowed = self._clear_ahead(D, aim, basis, movers)
             n, s, _ = closest_on_rays(directions, D, aim, basis=basis, allowed=allowed)
-            dodge = (self._dodge(D, directions, basis, bearing, movers, n, s)
-                     if allowed is None else None)
-            if dodge is not None:
-                return self._dodged(directions, D, dodge)
+            dodged = (self._dodge(D, directions, basis, bearing, movers, n, s)
+                      if allowed is None else None)
+            if dodged is not None:
+                return dodged
             if status == "margin_relaxed" and s == 0.0:
                 # crowded, and no move away from the close points gains towards the goal:
                 # back away as far as the relaxed set allows
@@ -280,20 +280,20 @@ class Planner:
         return clear if clear.any() else None
 
     def _dodge(self, D: np.ndarray, directions: np.ndarray, basis: np.ndarray, bearing: float,
-               movers: Movers | None, n: int, s: float) -> tuple[int, float] | None:
-        """:func:`agent.lookahead.dodge_move` out of the way of this scan's people, when the
-        dodge is on (``dodge_step_m`` > 0) and the greedy waypoint is ray ``n``, ``s`` m."""
+               movers: Movers | None, n: int, s: float) -> PlanResult | None:
+        """The plan of :func:`agent.lookahead.dodge_move` out of the way of this scan's
+        people, when the dodge is on (``dodge_step_m`` > 0) and the greedy waypoint (ray
+        ``n``, ``s`` m) meets one; else None."""
         p = self._p
         if movers is None or p.lookahead_s <= 0.0 or p.dodge_step_m <= 0.0:
             return None
-        return dodge_move(basis, directions, D, bearing, movers.people(p.v_max), (n, s), p)
-
-    def _dodged(self, directions: np.ndarray, D: np.ndarray,
-                dodge: tuple[int, float]) -> PlanResult:
-        n, s = dodge
-        waypoint = s * np.array([math.cos(directions[n]), math.sin(directions[n])])
-        return PlanResult(directions, D, waypoint, s, "dodge", choose_reverse(
-            _ORIGIN_POSE, waypoint, self._p.forward_only))
+        move = dodge_move(basis, directions, D, bearing, movers.people(p.v_max), (n, s), p)
+        if move is None:
+            return None
+        k, reach = move
+        waypoint = reach * np.array([math.cos(directions[k]), math.sin(directions[k])])
+        return PlanResult(directions, D, waypoint, reach, "dodge",
+                          choose_reverse(_ORIGIN_POSE, waypoint, p.forward_only))
 
     def _escape(self, ms: MeasurementSet, directions: np.ndarray, basis: np.ndarray,
                 bearing: float, movers: Movers | None) -> PlanResult | None:
