@@ -28,14 +28,8 @@ from agent.route.grid import (
     rasterize_geometry,
 )
 from agent.route.params import RouteParams
-from agent.route.plan import (
-    Route,
-    distance_field,
-    free_graph,
-    line_of_sight,
-    make_route,
-    route_cells,
-)
+from agent.route.plan import Route, distance_field, free_graph, make_route, route_cells
+from agent.route.sight import line_of_sight
 from agent.scan import ScanInput
 from deploy.run.launcher import agent_params, scenario_path
 from schemas.scenario import Scenario, load_scenario, scenario_from_mapping

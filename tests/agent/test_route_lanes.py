@@ -17,7 +17,8 @@ from agent.errors import InvalidParamsError
 from agent.params import NavigatorParams
 from agent.route.lanes import LaneField, LaneRule
 from agent.route.params import RouteParams
-from agent.route.plan import distance_field, make_route, route_cells, weighted_sight
+from agent.route.plan import distance_field, make_route, route_cells
+from agent.route.sight import weighted_sight
 from agent.route.weights import ClearanceRule, StepWeights
 from deploy.run.offline import run_offline
 from schemas.scenario import scenario_from_mapping
