@@ -120,7 +120,7 @@ class ParkedLayer:
         occupied.setflags(write=False)
         # the map's step costs: a gap between parked robots is no door (it moves when they do)
         self._route.set_grid(OccupancyGrid(occupied=occupied, origin=self._base.origin,
-                                           resolution=self._base.resolution), keep_weights=True)
+                                           resolution=self._base.resolution), overlay=True)
 
 
 def make_parked_layer(params: RouteParams, route: Route | None, r_inflated: float,

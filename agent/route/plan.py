@@ -104,13 +104,26 @@ class _Held:
     is_goal: bool
 
 
+@dataclass
+class _Field:
+    """A grid's step graph and its distance field to the goal (``dist`` None: not computed
+    for this grid and goal yet)."""
+
+    grid: OccupancyGrid
+    free: np.ndarray
+    graph: csr_matrix
+    dist: np.ndarray | None = None
+    pred: np.ndarray | None = None
+    routable: bool = False
+
+
 class Route:
     """One robot's route over a grid: the field of the current goal and the held route
     goal. ``advance_m``: see :class:`agent.route.params.RouteParams`; lanes (keep right)
     and clearance (keep off the walls): the step costs of agent/route/weights.py (None or
-    zero costs: the shortest path). A map's grid is fixed;
-    a grid drawn from the robot's own scans (agent/route/observed.py) is replaced with
-    :meth:`set_grid`."""
+    zero costs: the shortest path). A map's grid is fixed, and bodies parked on it are laid
+    over it with :meth:`set_grid` (agent/route/parked.py); a grid drawn from the robot's own
+    scans (agent/route/observed.py) is replaced with :meth:`set_grid`."""
 
     def __init__(self, grid: OccupancyGrid, advance_m: float,
                  lanes: LaneRule | None = None, clearance: ClearanceRule | None = None) -> None:
@@ -122,68 +135,66 @@ class Route:
         self._held: _Held | None = None
         self.set_grid(grid)
 
-    def set_grid(self, grid: OccupancyGrid, keep_weights: bool = False) -> None:
+    def set_grid(self, grid: OccupancyGrid, overlay: bool = False) -> None:
         """Route over ``grid`` from now on (same goal): the field is computed anew at the
-        next :meth:`update`, and the held route point is costed on it there; it stays held
-        by the usual rule while it is reachable and in sight, else it is handed over.
-        keep_weights: the step costs stay those of the grid before (the map's lanes and
-        clearance, not those of the robots parked on it; same shape)."""
-        self._grid = grid
-        self._free = ~grid.occupied
+        next :meth:`update`; the held route point stays held by the usual rule while it is
+        reachable and in sight, else it is handed over. overlay: ``grid`` is the last grid
+        set without it (the map) with bodies laid on it that may leave (robots parked on
+        it; same shape): the step costs stay the map's, and a robot the bodies cut off from
+        its goal is routed over the map (:meth:`update`)."""
+        free = ~grid.occupied
         if self._lane_rule is None and self._clearance is None:
-            self._graph = free_graph(self._free, grid.resolution)
+            graph = free_graph(free, grid.resolution)
         else:
-            if self._weights is None or not keep_weights:
+            if self._weights is None or not overlay:
                 self._weights = StepWeights(grid.occupied, grid.resolution, self._lane_rule,
                                             self._clearance)
-            self._graph = self._weights.graph(self._free)
-        self._dist: np.ndarray | None = None  # None: not computed yet for this grid and goal
-        self._pred: np.ndarray | None = None
-        self._routable = False
+            graph = self._weights.graph(free)
+        self._field = _Field(grid, free, graph)
+        if not overlay:
+            self._map = self._field
 
     @property
     def grid(self) -> OccupancyGrid:
-        return self._grid
+        return self._field.grid
 
     def set_goal(self, goal: np.ndarray) -> None:
         """New goal (2,) m world frame: its field is computed at the next :meth:`update`."""
         self._goal = goal
-        self._dist = self._pred = None
+        for field in (self._field, self._map):
+            field.dist = field.pred = None
         self._held = None
 
-    def _field(self, goal: np.ndarray) -> None:
-        cell = self._grid.cell_of(goal)
-        source = None if cell is None else nearest_cell(self._free, cell)
-        self._routable = source is not None
+    def _computed(self, field: _Field, goal: np.ndarray) -> _Field:
+        if field.dist is not None:
+            return field
+        cell = field.grid.cell_of(goal)
+        source = None if cell is None else nearest_cell(field.free, cell)
+        field.routable = source is not None
         if source is None:  # off the map, or a map without a free cell: no route
-            self._dist = np.full(self._free.size, np.inf)
-            self._pred = np.full(self._free.size, -1)
-            return
-        self._dist, self._pred = distance_field(self._graph, source[0] * self._free.shape[1]
-                                                + source[1], self._weights is not None)
-
-    def _recost_held(self) -> None:
-        """The held route point's length to go on the field just computed (+inf: off the
-        grid or cut off, so it is handed over). A new goal holds nothing; a new grid keeps
-        the point."""
-        held = self._held
-        if held is None or held.is_goal or self._dist is None:
-            return
-        cell = self._grid.cell_of(held.point)
-        cost = math.inf if cell is None else float(self._dist[cell[0] * self._free.shape[1]
-                                                              + cell[1]])
-        self._held = _Held(held.point, cost, False)
+            field.dist = np.full(field.free.size, np.inf)
+            field.pred = np.full(field.free.size, -1)
+        else:
+            field.dist, field.pred = distance_field(
+                field.graph, source[0] * field.free.shape[1] + source[1],
+                self._weights is not None)
+        return field
 
     def update(self, position: np.ndarray) -> RouteTarget:
-        """The planner's goal for a robot at position (2,) m world frame."""
+        """The planner's goal for a robot at position (2,) m world frame. Over a grid with
+        bodies laid on the map, a robot they cut off from its goal (no cell with a route in
+        sight of it over the map: a door full of robots that have stood in it for a while)
+        is routed over the map itself, so that it is led to the door to wait, not handed its
+        goal across the wall (deploy/docs/route.md, "Parked bodies")."""
         goal = self._goal
         if goal is None:
             raise InvalidGoalError("the route has no goal: call set_goal first")
-        if self._dist is None:
-            self._field(goal)
-            self._recost_held()
         position = np.asarray(position, dtype=np.float64)
-        chosen = self._choose(goal, position)
+        field = self._computed(self._field, goal)
+        chosen = self._choose(goal, position, field)
+        if chosen is None:
+            chosen = self._choose(goal, position, self._computed(self._map, goal))
+        assert chosen is not None  # the map itself never cuts the robot off
         held = self._held
         # the same point chosen anew (near it, with nothing farther in sight) is no change
         changed = held is not None and (chosen.is_goal != held.is_goal
@@ -192,71 +203,101 @@ class Route:
         to_go = math.dist(position, chosen.point) + chosen.cost
         return RouteTarget(chosen.point, chosen.is_goal, changed, to_go)
 
-    def _choose(self, goal: np.ndarray, position: np.ndarray) -> _Held:
-        held = self._held
+    def _recosted(self, held: _Held, field: _Field) -> _Held:
+        """The held route point with its length to go on ``field`` (+inf: off the grid or
+        cut off, so it is handed over)."""
+        if held.is_goal or field.dist is None:
+            return held
+        cell = field.grid.cell_of(held.point)
+        cost = math.inf if cell is None else float(field.dist[cell[0] * field.free.shape[1]
+                                                              + cell[1]])
+        return _Held(held.point, cost, False)
+
+    def _choose(self, goal: np.ndarray, position: np.ndarray, field: _Field) -> _Held | None:
+        """The route goal over ``field``; None: over bodies laid on the map, the robot is
+        cut off from its goal."""
+        held = None if self._held is None else self._recosted(self._held, field)
         at_goal = held if held is not None and held.is_goal else _Held(goal, 0.0, True)
-        dist, pred = self._dist, self._pred
-        if dist is None or pred is None or not self._routable:
+        dist, pred = field.dist, field.pred
+        if dist is None or pred is None or not field.routable:
             return at_goal
-        nx = self._free.shape[1]
-        reach = np.isfinite(dist).reshape(self._free.shape)
-        cell = self._grid.cell_of(position)
+        nx = field.free.shape[1]
+        reach = np.isfinite(dist).reshape(field.free.shape)
+        cell = field.grid.cell_of(position)
         if cell is None:
             return at_goal  # off the map: the map says nothing about the way
-        origin = self._grid.to_cells(position)[0]
+        origin = field.grid.to_cells(position)[0]
         if not reach[cell]:
             # in the inflation (next to a wall) or cut off: start from the nearest cell
-            # that has a route
+            # that has a route, unless it lies across the map's walls from an overlay
             start_cell = nearest_cell(reach, cell)
+            if field is not self._map and (start_cell is None
+                                           or not self._jump_in_sight(position, start_cell)):
+                return None
             if start_cell is None:
                 return at_goal
             cell = start_cell
             origin = np.array([cell[1] + 0.5, cell[0] + 0.5])
         path = route_cells(pred, cell[0] * nx + cell[1])
-        k = self._farthest_visible(origin, path, dist, self._weights is not None)
+        k = self._farthest_visible(field, origin, path, dist, self._weights is not None)
         if self._weights is not None and k < _WEIGHTED_MIN_CELLS:
             # no line is as cheap as the route beyond the next cell (a robot pushed into
             # the other lane, or against a wall): a point that close would stop the
             # planner, so the plain line of sight decides until the robot is back
-            k = self._farthest_visible(origin, path, dist, False)
+            k = self._farthest_visible(field, origin, path, dist, False)
         if k == path.shape[0] - 1:
             return at_goal
-        candidate = _Held(self._grid.centres(path[k : k + 1])[0], float(dist[path[k]]), False)
+        candidate = _Held(field.grid.centres(path[k : k + 1])[0], float(dist[path[k]]), False)
         if held is None or held.is_goal:
             return candidate
         # hold the route goal while it is in sight, until the robot is near it or a
         # point ``advance`` shorter to go is in sight (see RouteParams.advance_m)
         keep = (candidate.cost >= held.cost - self._advance
                 and math.dist(position, held.point) > self._advance
-                and bool(self._in_sight(origin, float(dist[path[0]]),
-                                        self._grid.to_cells(held.point),
+                and bool(self._in_sight(field, origin, float(dist[path[0]]),
+                                        field.grid.to_cells(held.point),
                                         np.array([held.cost]))[0]))
         return held if keep else candidate
 
-    def _in_sight(self, origin: np.ndarray, start_cost: float, targets: np.ndarray,
-                  costs: np.ndarray, weighted: bool = True) -> np.ndarray:
-        """(K,) bool: targets (K, 2) (grid coordinates) in sight of origin; with step
-        weights also no dearer on the straight line than along the route, whose cost to go
-        is ``start_cost`` (m) from origin's cell and ``costs`` (K,) m from the targets (so
-        that a line of sight never cuts through the other lane or past a post the route
-        keeps off)."""
-        if self._weights is None or not weighted:
-            return line_of_sight(self._grid.occupied, origin, targets)
-        seen, straight = weighted_sight(self._grid.occupied, self._weights, origin, targets)
-        # a cell's width of slack: origin is anywhere in its cell, the route from its centre
-        return seen & (straight <= start_cost - costs + self._grid.resolution)
+    def _jump_in_sight(self, position: np.ndarray, cell: tuple[int, int]) -> bool:
+        """Whether the centre of ``cell`` is in sight of position (2,) m over the map (from
+        the nearest free map cell when position is in the map's inflation)."""
+        grid = self._map.grid
+        here = grid.cell_of(position)
+        origin = grid.to_cells(position)[0]
+        if here is not None and not self._map.free[here]:
+            near = nearest_cell(self._map.free, here)
+            if near is None:
+                return False
+            origin = np.array([near[1] + 0.5, near[0] + 0.5])
+        target = np.array([[cell[1] + 0.5, cell[0] + 0.5]])
+        return bool(line_of_sight(grid.occupied, origin, target)[0])
 
-    def _farthest_visible(self, origin: np.ndarray, path: np.ndarray, dist: np.ndarray,
-                          weighted: bool) -> int:
-        """Index into path (L,) of the farthest cell whose centre is in sight of origin;
-        dist (N,) m: the route's cost to go from every cell; weighted: a line of sight must
-        be no dearer than the route too (:meth:`_in_sight`)."""
-        centres = np.column_stack((path % self._free.shape[1],
-                                   path // self._free.shape[1])) + 0.5
+    def _in_sight(self, field: _Field, origin: np.ndarray, start_cost: float,
+                  targets: np.ndarray, costs: np.ndarray, weighted: bool = True) -> np.ndarray:
+        """(K,) bool: targets (K, 2) (grid coordinates) in sight of origin over ``field``'s
+        grid; with step weights also no dearer on the straight line than along the route,
+        whose cost to go is ``start_cost`` (m) from origin's cell and ``costs`` (K,) m from
+        the targets (so that a line of sight never cuts through the other lane or past a
+        post the route keeps off)."""
+        occupied = field.grid.occupied
+        if self._weights is None or not weighted:
+            return line_of_sight(occupied, origin, targets)
+        seen, straight = weighted_sight(occupied, self._weights, origin, targets)
+        # a cell's width of slack: origin is anywhere in its cell, the route from its centre
+        return seen & (straight <= start_cost - costs + field.grid.resolution)
+
+    def _farthest_visible(self, field: _Field, origin: np.ndarray, path: np.ndarray,
+                          dist: np.ndarray, weighted: bool) -> int:
+        """Index into path (L,) of the farthest cell whose centre is in sight of origin over
+        ``field``; dist (N,) m: its route's cost to go from every cell; weighted: a line of
+        sight must be no dearer than the route too (:meth:`_in_sight`)."""
+        centres = np.column_stack((path % field.free.shape[1],
+                                   path // field.free.shape[1])) + 0.5
         start_cost = float(dist[path[0]])
         for stop in range(path.shape[0], 0, -_LOS_BATCH):
             lo = max(0, stop - _LOS_BATCH)
-            seen = np.flatnonzero(self._in_sight(origin, start_cost, centres[lo:stop],
+            seen = np.flatnonzero(self._in_sight(field, origin, start_cost, centres[lo:stop],
                                                  dist[path[lo:stop]], weighted))
             if seen.size:
                 return lo + int(seen[-1])

@@ -8,8 +8,10 @@ import math
 import numpy as np
 from agent_test_helpers import ray_cast
 from test_route import ROOM
+from test_route_lanes import WALL
 
 from agent.params import NavigatorParams
+from agent.route.grid import OccupancyGrid
 from agent.route.observed import make_observed_route
 from agent.route.params import RouteParams
 from agent.route.parked import ParkedLayer, make_parked_layer
@@ -126,3 +128,32 @@ def test_without_a_map_a_standing_body_stays_out_of_the_scans_grid() -> None:
              for ri, ai in zip(r, a, strict=True)}
     assert cells and not any(grid.occupied[c] for c in cells)
     assert observed.update(_POSE[:2]).is_goal
+
+
+def test_a_robot_cut_off_by_bodies_in_the_door_is_led_to_the_door() -> None:
+    """Bodies that stood in the only door long enough fill it on the route's grid, and a
+    robot beside the wall on the other side has no route to its goal there. The goal itself
+    lies across the wall from it (the greedy rule pins it there: a doorway robot stood so
+    for 200 s in a sweep); over the map it is led to the door, to wait for it to clear."""
+    p = NavigatorParams(route=RouteParams(segments=ROOM + WALL))
+    route = make_route(p.route, p.r_inflated)
+    assert route is not None
+    goal = np.array([-2.5, 0.8])
+    route.set_goal(goal)
+    position = np.array([0.32, 0.73])
+    base = route.grid
+    x, y = base.centres(np.arange(base.occupied.size)).T
+    in_door = ((np.abs(x) < 0.3) & (np.abs(y) < 0.5)).reshape(base.shape)
+    assert not np.all(base.occupied[in_door])  # the map's door is open
+    route.set_grid(OccupancyGrid(base.occupied | in_door, base.origin, base.resolution),
+                   overlay=True)
+    target = route.update(position)
+    assert not target.is_goal
+    # the straight line to the point crosses x = 0 in the door, if at all
+    if target.point[0] < 0.0:
+        t = position[0] / (position[0] - target.point[0])
+        assert abs(position[1] + t * (target.point[1] - position[1])) < 0.5
+    assert math.isfinite(target.to_go_m)
+    # the bodies leave: the route over the grid without them is the map's own
+    route.set_grid(OccupancyGrid(base.occupied, base.origin, base.resolution), overlay=True)
+    assert np.array_equal(route.update(position).point, target.point)
