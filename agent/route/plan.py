@@ -130,6 +130,9 @@ class Route:
         self._advance = advance_m
         self._lane_rule = lanes if lanes is not None and lanes.cost > 0.0 else None
         self._clearance = clearance if clearance is not None and clearance.cost > 0.0 else None
+        # how much dearer than the robot's route a held line may be (see _choose); none
+        # with lanes, where it would let a held line cut into the other lane
+        self._slack = advance_m if self._lane_rule is None else 0.0
         self._weights: StepWeights | None = None
         self._goal: np.ndarray | None = None
         self._held: _Held | None = None
@@ -251,13 +254,44 @@ class Route:
         if held is None or held.is_goal:
             return candidate
         # hold the route goal while it is in sight, until the robot is near it or a
-        # point ``advance`` shorter to go is in sight (see RouteParams.advance_m)
-        keep = (candidate.cost >= held.cost - self._advance
-                and math.dist(position, held.point) > self._advance
-                and bool(self._in_sight(field, origin, float(dist[path[0]]),
-                                        field.grid.to_cells(held.point),
-                                        np.array([held.cost]))[0]))
-        return held if keep else candidate
+        # point ``advance`` shorter to go is in sight (see RouteParams.advance_m). In sight
+        # with step weights: no dearer by the straight line than the robot's own route,
+        # and by up to ``advance`` more once that route no longer passes through it (of two
+        # ways round an obstacle, equally long, the robot's cell falls on one or the other
+        # by a hair as it moves: the held one must not be lost with it)
+        held_cell = field.grid.cell_of(held.point)
+        off_route = held_cell is None or held_cell[0] * nx + held_cell[1] not in path
+        start_cost = float(dist[path[0]])
+        if not (candidate.cost >= held.cost - self._advance
+                and self._in_sight(field, origin, start_cost, field.grid.to_cells(held.point),
+                                   np.array([held.cost - self._slack * off_route]))[0]):
+            return candidate
+        if math.dist(position, held.point) > self._advance:
+            return held
+        return self._hand_over(field, origin, position, held, candidate, start_cost)
+
+    def _hand_over(self, field: _Field, origin: np.ndarray, position: np.ndarray,
+                   held: _Held, candidate: _Held, start_cost: float) -> _Held:
+        """The point after the held one, the robot near it: the farthest in sight on the
+        held point's own route, unless the robot's own route (``candidate``) is shorter to
+        go by more than ``advance`` (else the point flipped between two ways round parked
+        robots every few seconds: random16 seed 2; deploy/docs/route.md, "Holding it")."""
+        dist, pred = field.dist, field.pred
+        cell = field.grid.cell_of(held.point)
+        if dist is None or pred is None or cell is None:
+            return candidate
+        nx = field.free.shape[1]
+        branch = route_cells(pred, cell[0] * nx + cell[1])
+        centres = np.column_stack((branch % nx, branch // nx)) + 0.5
+        seen = np.flatnonzero(self._in_sight(field, origin, start_cost, centres, dist[branch]))
+        if not seen.size or seen[-1] == 0 or seen[-1] == branch.shape[0] - 1:
+            return candidate  # nothing beyond the held point in sight, or the goal: as ever
+        k = int(seen[-1])
+        along = _Held(field.grid.centres(branch[k : k + 1])[0], float(dist[branch[k]]), False)
+        own = math.dist(position, candidate.point) + candidate.cost
+        if math.dist(position, along.point) + along.cost > own + self._advance:
+            return candidate
+        return along
 
     def _jump_in_sight(self, position: np.ndarray, cell: tuple[int, int]) -> bool:
         """Whether the centre of ``cell`` is in sight of position (2,) m over the map (from

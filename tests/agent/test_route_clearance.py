@@ -5,6 +5,7 @@ against brute force are in test_route_lanes.py (lanes and clearance together).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -12,7 +13,9 @@ import pytest
 from test_route_lanes import ROOM, WALL, _door_crossing
 
 from agent.errors import InvalidParamsError
+from agent.params import NavigatorParams
 from agent.route.params import RouteParams
+from agent.route.plan import Route, make_route
 from agent.route.weights import ClearanceRule, StepWeights
 
 
@@ -45,3 +48,48 @@ def test_routes_through_a_door_keep_off_its_posts(start_y: float) -> None:
     for start, goal in (((-2.5, start_y), (2.5, start_y)), ((2.5, start_y), (-2.5, start_y))):
         assert abs(_door_crossing(shortest, start, goal)) > 0.2
         assert abs(_door_crossing(clear, start, goal)) < 0.1
+
+
+def test_a_robot_wobbling_behind_a_pillar_keeps_its_way_round() -> None:
+    """A robot walks straight at a pillar towards a goal behind it, 2 cm either side of the
+    symmetry line in turn: the two ways round are equally long, and its own cell's route
+    runs one way or the other by a hair at every step. The held route point must not flip
+    with it (without the hold's slack it flipped at 19 of these 30 steps, and a robot that
+    turns towards each new side in turn makes no way: random16, seed index 2)."""
+    p = NavigatorParams(route=RouteParams(segments=ROOM, circles=[(0.0, 0.0, 0.4)]))
+    route = make_route(p.route, p.r_inflated)
+    assert route is not None
+    route.set_goal(np.array([2.3, 0.0]))
+    sides = []
+    for k, x in enumerate(np.arange(-2.0, -0.45, 0.05)):
+        target = route.update(np.array([x, 0.02 if k % 2 else -0.02]))
+        assert not target.is_goal  # the pillar hides the goal all the way
+        sides.append(np.sign(target.point[1]))
+    flips = sum(a != b for a, b in itertools.pairwise(sides))
+    assert flips <= 3, sides
+
+
+def test_near_its_held_point_the_route_goes_on_along_that_points_way() -> None:
+    """The hand-over: a robot walking at a post (0.2 m) on its symmetry line, wobbling 2 cm,
+    comes within ``advance_m`` of its held point on the north way while its own cell's
+    route runs south (a route with nothing held, asked there, names a southern point). The
+    next point is taken along the held point's way, north, not from the robot's own route."""
+    p = NavigatorParams(route=RouteParams(segments=ROOM, circles=[(0.0, 0.0, 0.2)]))
+    goal = np.array([2.3, 0.0])
+
+    def fresh_route() -> Route:
+        route = make_route(p.route, p.r_inflated)
+        assert route is not None
+        route.set_goal(goal)
+        return route
+
+    route = fresh_route()
+    walk = [np.array([x, 0.02 if k % 2 else -0.02])
+            for k, x in enumerate(np.arange(-2.0, -0.575, 0.05))]
+    for position in walk[:-1]:
+        held = route.update(position).point
+    here = walk[-1]
+    assert held[1] > 0.0 and math.dist(here, held) <= p.route.advance_m
+    assert fresh_route().update(here).point[1] < 0.0  # the robot's own route: south
+    target = route.update(here)
+    assert target.changed and target.point[1] > 0.0
