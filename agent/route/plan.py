@@ -73,6 +73,12 @@ def distance_field(graph: csr_matrix, source: int,
     return np.asarray(dist), np.asarray(pred)
 
 
+def _centres_uv(flat: np.ndarray, nx: int) -> np.ndarray:
+    """Grid coordinates ``[u, v]`` (K, 2) of the centres of cells (K,) (flat, row-major,
+    ``nx`` columns)."""
+    return np.column_stack((flat % nx, flat // nx)) + 0.5
+
+
 def route_cells(pred: np.ndarray, start: int) -> np.ndarray:
     """Flat cells (L,) from ``start`` to the field's source along ``pred`` (N,)."""
     path = [start]
@@ -261,10 +267,11 @@ class Route:
         # by a hair as it moves: the held one must not be lost with it)
         held_cell = field.grid.cell_of(held.point)
         off_route = held_cell is None or held_cell[0] * nx + held_cell[1] not in path
+        slack = self._slack if off_route else 0.0
         start_cost = float(dist[path[0]])
         if not (candidate.cost >= held.cost - self._advance
                 and self._in_sight(field, origin, start_cost, field.grid.to_cells(held.point),
-                                   np.array([held.cost - self._slack * off_route]))[0]):
+                                   np.array([held.cost - slack]))[0]):
             return candidate
         if math.dist(position, held.point) > self._advance:
             return held
@@ -282,7 +289,7 @@ class Route:
             return candidate
         nx = field.free.shape[1]
         branch = route_cells(pred, cell[0] * nx + cell[1])
-        centres = np.column_stack((branch % nx, branch // nx)) + 0.5
+        centres = _centres_uv(branch, nx)
         seen = np.flatnonzero(self._in_sight(field, origin, start_cost, centres, dist[branch]))
         if not seen.size or seen[-1] == 0 or seen[-1] == branch.shape[0] - 1:
             return candidate  # nothing beyond the held point in sight, or the goal: as ever
@@ -326,8 +333,7 @@ class Route:
         """Index into path (L,) of the farthest cell whose centre is in sight of origin over
         ``field``; dist (N,) m: its route's cost to go from every cell; weighted: a line of
         sight must be no dearer than the route too (:meth:`_in_sight`)."""
-        centres = np.column_stack((path % field.free.shape[1],
-                                   path // field.free.shape[1])) + 0.5
+        centres = _centres_uv(path, field.free.shape[1])
         start_cost = float(dist[path[0]])
         for stop in range(path.shape[0], 0, -_LOS_BATCH):
             lo = max(0, stop - _LOS_BATCH)
