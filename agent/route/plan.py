@@ -282,7 +282,11 @@ class Route:
         """The point after the held one, the robot near it: the farthest in sight on the
         held point's own route, unless the robot's own route (``candidate``) is shorter to
         go by more than ``advance`` (else the point flipped between two ways round parked
-        robots every few seconds: random16 seed 2; deploy/docs/route.md, "Holding it")."""
+        robots every few seconds: random16 seed 2; deploy/docs/route.md, "Holding it").
+        With nothing beyond the held point in sight it stays held on the same terms: else
+        a robot standing between two ways round parked bodies, its own cell's route
+        running the other way, was handed that way's point at every scan it stood by the
+        held one, and turned from one to the other for 200 s (random16 seed 20)."""
         dist, pred = field.dist, field.pred
         cell = field.grid.cell_of(held.point)
         if dist is None or pred is None or cell is None:
@@ -291,10 +295,13 @@ class Route:
         branch = route_cells(pred, cell[0] * nx + cell[1])
         centres = _centres_uv(branch, nx)
         seen = np.flatnonzero(self._in_sight(field, origin, start_cost, centres, dist[branch]))
-        if not seen.size or seen[-1] == 0 or seen[-1] == branch.shape[0] - 1:
-            return candidate  # nothing beyond the held point in sight, or the goal: as ever
-        k = int(seen[-1])
-        along = _Held(field.grid.centres(branch[k : k + 1])[0], float(dist[branch[k]]), False)
+        if seen.size and seen[-1] == branch.shape[0] - 1:
+            return candidate  # the goal's cell in sight: as ever
+        k = int(seen[-1]) if seen.size else 0
+        if k == 0 and math.dist(position, held.point) <= field.grid.resolution:
+            return candidate  # at the held point, and nothing beyond it in sight: as ever
+        along = (held if k == 0 else
+                 _Held(field.grid.centres(branch[k : k + 1])[0], float(dist[branch[k]]), False))
         own = math.dist(position, candidate.point) + candidate.cost
         if math.dist(position, along.point) + along.cost > own + self._advance:
             return candidate

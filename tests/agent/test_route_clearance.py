@@ -93,3 +93,32 @@ def test_near_its_held_point_the_route_goes_on_along_that_points_way() -> None:
     assert fresh_route().update(here).point[1] < 0.0  # the robot's own route: south
     target = route.update(here)
     assert target.changed and target.point[1] > 0.0
+
+
+def test_a_robot_between_two_ways_keeps_the_held_way() -> None:
+    """The hand-over between two ways round a pillar set 0.15 m off the goal's line: a
+    robot comes up the south side, its held point south within ``advance_m``, and stops on
+    the ridge where its own cell's route runs north (the longer way, by less than
+    ``advance_m``). The route point stays on the held way, south: no point beyond the
+    held one is in sight measured against the robot's own route, and the route went
+    north; a robot that stands between the two turns from one to the other (random16,
+    seed index 20)."""
+    cy = -0.15
+    p = NavigatorParams(route=RouteParams(segments=ROOM, circles=[(0.0, cy, 0.3)]))
+    goal = np.array([2.3, 0.0])
+
+    def fresh_route() -> Route:
+        route = make_route(p.route, p.r_inflated)
+        assert route is not None
+        route.set_goal(goal)
+        return route
+
+    start, stop = np.array([-1.3, -0.6]), np.array([-0.82, -0.2])
+    steps = int(math.dist(start, stop) / 0.05) + 1
+    route = fresh_route()
+    for k in range(steps):
+        held = route.update(start + (stop - start) * k / steps).point
+    assert held[1] < cy and math.dist(stop, held) <= p.route.advance_m
+    assert fresh_route().update(stop).point[1] > cy  # the robot's own route: north
+    target = route.update(stop)
+    assert target.point[1] < cy
