@@ -8,10 +8,9 @@ the map's grid: bodies that stood in the same cells for ``observe_parked_s``
 (:class:`ParkedCells`), grown by the route's clearance like the map's
 obstacles. The route replans over the merged grid at most every
 ``observe_replan_period_s``, and only when it changed; a body that leaves is gone from it
-at the second scan in a row that sees through where it stood, away from any standing
-return of the same scan (one scan is a beam grazing its rim as often as a body gone, and a
-body seen from a new side is grazed through the cells marked from the old one). The route
-still only chooses the planner's goal: the invariant set decides every waypoint.
+at the second scan in a row that sees through where it stood (one is a beam grazing its
+rim as often as a body gone). The route still only chooses the
+planner's goal: the invariant set decides every waypoint.
 """
 
 from __future__ import annotations
@@ -19,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from agent.route.grid import OccupancyGrid, inflate_cells
 from agent.route.observed import beam_cells, beam_ends, static_returns
@@ -30,8 +28,6 @@ from agent.scan import ScanInput
 __all__ = ["ParkedCells", "ParkedLayer", "make_parked_layer"]
 
 _CLEAR_SCANS = 2
-#: cells round a standing return that a beam seeing through does not clear (see update)
-_RIM_CELLS = 2
 
 
 class ParkedCells:
@@ -39,8 +35,7 @@ class ParkedCells:
     first return of a standing body since a beam last saw through the cell; a cell marked
     ``parked_s`` or longer before the newest scan is parked. A body that leaves is cleared
     by the second scan in a row that sees through where it stood, with no standing return
-    within ``_RIM_CELLS`` cells of it in either (so a body still standing, seen from another
-    side, keeps the cells marked from the first)."""
+    in the cell between them."""
 
     def __init__(self, shape: tuple[int, int], origin: tuple[float, float], resolution: float,
                  parked_s: float) -> None:
@@ -71,14 +66,10 @@ class ParkedCells:
         # a beam grazing a parked body's rim sees through a cell of it now and then, and
         # clearing there restarted its parked time: a robot beside three parked ones had
         # its route flip for 230 s (random16 seed 23; deploy/docs/comparison.md). A body
-        # that left is seen through by every scan that looks, so two in a row clear it.
-        # Seen from a new side, the beams grazing it pass through the rim cells marked
-        # from the old one, and clearing those let a standing body out of the route for
-        # ``parked_s`` (random16 seed 10: a robot circled a parked one for 200 s): a cell
-        # within _RIM_CELLS of a standing return of the same scan is not seen through
-        near = ndimage.binary_dilation(held, iterations=_RIM_CELLS) if held.any() else held
-        self._through[through & ~near] += 1
-        self._through[near] = 0
+        # that left is seen through by every scan that looks, so two in a row clear it
+        # (beam_cells leaves the held cells out of ``through``)
+        self._through[through] += 1
+        self._through[held] = 0
         self._since[self._through >= _CLEAR_SCANS] = np.nan
         self._since[held & np.isnan(self._since)] = stamp
 

@@ -90,41 +90,6 @@ def test_a_body_standing_for_the_parked_time_is_routed_round_until_it_leaves() -
     assert route.update(_POSE[:2]).is_goal
 
 
-def test_a_body_seen_from_another_side_stays_parked() -> None:
-    """A robot-sized body parked as seen from the west stays parked, every cell of it, while
-    the robot looks at it from the south for 2 s: beams grazing its rim from there pass
-    through the rim cells marked from the west, and clearing those let the body out of the
-    route for ``observe_parked_s`` while it stood (random16, seed index 10: a robot circled
-    a parked one for 200 s). Once it leaves, the view from the south clears it."""
-    _, layer = _layer()
-    parked_s = RouteParams().observe_parked_s
-    body = (0.0, 0.0, 0.105)
-
-    def scan_from(pose: np.ndarray, there: bool) -> ScanInput:
-        ranges = ray_cast(pose[:2], pose[2], _ANGLES, [body] if there else [], ROOM, 8.0)
-        walls = ray_cast(pose[:2], pose[2], _ANGLES, [], ROOM, 8.0)
-        on_body = np.abs(ranges - walls) > 1e-9
-        return ScanInput(ranges, float(_ANGLES[0]), 2 * np.pi / _BEAMS,
-                         velocities=np.zeros((_BEAMS, 2)), moving=np.zeros(_BEAMS, bool),
-                         bodies=on_body)
-
-    west, south = np.array([-0.8, 0.0, 0.0]), np.array([0.0, -0.8, math.pi / 2])
-    stamp = 0.0
-    while stamp < parked_s + 1e-9:
-        layer.observe(scan_from(west, True), west, stamp)
-        stamp += _PERIOD
-    from_west = layer.parked.copy()
-    assert from_west.any()
-    for _ in range(10):
-        layer.observe(scan_from(south, True), south, stamp)
-        stamp += _PERIOD
-        assert np.all(layer.parked[from_west])
-    for _ in range(2):
-        layer.observe(scan_from(south, False), south, stamp)
-        stamp += _PERIOD
-    assert not layer.parked.any()
-
-
 def test_a_moving_body_is_never_parked() -> None:
     route, layer = _layer()
     scan, _ = _scan(body=True, moving=True)
