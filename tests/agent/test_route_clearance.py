@@ -69,6 +69,14 @@ def test_a_robot_wobbling_behind_a_pillar_keeps_its_way_round() -> None:
     assert flips <= 3, sides
 
 
+def _route_to(p: NavigatorParams, goal: np.ndarray) -> Route:
+    """A fresh map route of ``p`` with nothing held yet, to ``goal`` (2,) m."""
+    route = make_route(p.route, p.r_inflated)
+    assert route is not None
+    route.set_goal(goal)
+    return route
+
+
 def test_near_its_held_point_the_route_goes_on_along_that_points_way() -> None:
     """The hand-over: a robot walking at a post (0.2 m) on its symmetry line, wobbling 2 cm,
     comes within ``advance_m`` of its held point on the north way while its own cell's
@@ -78,10 +86,7 @@ def test_near_its_held_point_the_route_goes_on_along_that_points_way() -> None:
     goal = np.array([2.3, 0.0])
 
     def fresh_route() -> Route:
-        route = make_route(p.route, p.r_inflated)
-        assert route is not None
-        route.set_goal(goal)
-        return route
+        return _route_to(p, goal)
 
     route = fresh_route()
     walk = [np.array([x, 0.02 if k % 2 else -0.02])
@@ -108,10 +113,7 @@ def test_a_robot_between_two_ways_keeps_the_held_way() -> None:
     goal = np.array([2.3, 0.0])
 
     def fresh_route() -> Route:
-        route = make_route(p.route, p.r_inflated)
-        assert route is not None
-        route.set_goal(goal)
-        return route
+        return _route_to(p, goal)
 
     start, stop = np.array([-1.3, -0.6]), np.array([-0.82, -0.2])
     steps = int(math.dist(start, stop) / 0.05) + 1
