@@ -266,7 +266,8 @@ class Route:
         # ways round an obstacle, equally long, the robot's cell falls on one or the other
         # by a hair as it moves: the held one must not be lost with it)
         held_cell = field.grid.cell_of(held.point)
-        off_route = held_cell is None or held_cell[0] * nx + held_cell[1] not in path
+        held_flat = None if held_cell is None else held_cell[0] * nx + held_cell[1]
+        off_route = held_flat is None or held_flat not in path
         slack = self._slack if off_route else 0.0
         start_cost = float(dist[path[0]])
         if not (candidate.cost >= held.cost - self._advance
@@ -275,10 +276,13 @@ class Route:
             return candidate
         if math.dist(position, held.point) > self._advance:
             return held
-        return self._hand_over(field, origin, position, held, candidate, start_cost)
+        if held_flat is None:  # off the grid: no way of its own to go on along
+            return candidate
+        return self._hand_over(field, origin, position, held, held_flat, candidate,
+                               start_cost)
 
     def _hand_over(self, field: _Field, origin: np.ndarray, position: np.ndarray,
-                   held: _Held, candidate: _Held, start_cost: float) -> _Held:
+                   held: _Held, held_flat: int, candidate: _Held, start_cost: float) -> _Held:
         """The point after the held one, the robot near it: the farthest in sight on the
         held point's own route, unless the robot's own route (``candidate``) is shorter to
         go by more than ``advance`` (else the point flipped between two ways round parked
@@ -288,12 +292,10 @@ class Route:
         running the other way, was handed that way's point at every scan it stood by the
         held one, and turned from one to the other for 200 s (random16 seed 20)."""
         dist, pred = field.dist, field.pred
-        cell = field.grid.cell_of(held.point)
-        if dist is None or pred is None or cell is None:
+        if dist is None or pred is None:  # _choose hands over only on a computed field
             return candidate
-        nx = field.free.shape[1]
-        branch = route_cells(pred, cell[0] * nx + cell[1])
-        centres = _centres_uv(branch, nx)
+        branch = route_cells(pred, held_flat)
+        centres = _centres_uv(branch, field.free.shape[1])
         seen = np.flatnonzero(self._in_sight(field, origin, start_cost, centres, dist[branch]))
         if seen.size and seen[-1] == branch.shape[0] - 1:
             return candidate  # the goal's cell in sight: as ever

@@ -50,6 +50,14 @@ def test_routes_through_a_door_keep_off_its_posts(start_y: float) -> None:
         assert abs(_door_crossing(clear, start, goal)) < 0.1
 
 
+def _route_to(p: NavigatorParams, goal: np.ndarray) -> Route:
+    """A fresh map route of ``p`` with nothing held yet, to ``goal`` (2,) m."""
+    route = make_route(p.route, p.r_inflated)
+    assert route is not None
+    route.set_goal(goal)
+    return route
+
+
 def test_a_robot_wobbling_behind_a_pillar_keeps_its_way_round() -> None:
     """A robot walks straight at a pillar towards a goal behind it, 2 cm either side of the
     symmetry line in turn: the two ways round are equally long, and its own cell's route
@@ -57,9 +65,7 @@ def test_a_robot_wobbling_behind_a_pillar_keeps_its_way_round() -> None:
     with it (without the hold's slack it flipped at 19 of these 30 steps, and a robot that
     turns towards each new side in turn makes no way: random16, seed index 2)."""
     p = NavigatorParams(route=RouteParams(segments=ROOM, circles=[(0.0, 0.0, 0.4)]))
-    route = make_route(p.route, p.r_inflated)
-    assert route is not None
-    route.set_goal(np.array([2.3, 0.0]))
+    route = _route_to(p, np.array([2.3, 0.0]))
     sides = []
     for k, x in enumerate(np.arange(-2.0, -0.45, 0.05)):
         target = route.update(np.array([x, 0.02 if k % 2 else -0.02]))
@@ -67,14 +73,6 @@ def test_a_robot_wobbling_behind_a_pillar_keeps_its_way_round() -> None:
         sides.append(np.sign(target.point[1]))
     flips = sum(a != b for a, b in itertools.pairwise(sides))
     assert flips <= 3, sides
-
-
-def _route_to(p: NavigatorParams, goal: np.ndarray) -> Route:
-    """A fresh map route of ``p`` with nothing held yet, to ``goal`` (2,) m."""
-    route = make_route(p.route, p.r_inflated)
-    assert route is not None
-    route.set_goal(goal)
-    return route
 
 
 def test_near_its_held_point_the_route_goes_on_along_that_points_way() -> None:
@@ -85,17 +83,14 @@ def test_near_its_held_point_the_route_goes_on_along_that_points_way() -> None:
     p = NavigatorParams(route=RouteParams(segments=ROOM, circles=[(0.0, 0.0, 0.2)]))
     goal = np.array([2.3, 0.0])
 
-    def fresh_route() -> Route:
-        return _route_to(p, goal)
-
-    route = fresh_route()
+    route = _route_to(p, goal)
     walk = [np.array([x, 0.02 if k % 2 else -0.02])
             for k, x in enumerate(np.arange(-2.0, -0.575, 0.05))]
     for position in walk[:-1]:
         held = route.update(position).point
     here = walk[-1]
     assert held[1] > 0.0 and math.dist(here, held) <= p.route.advance_m
-    assert fresh_route().update(here).point[1] < 0.0  # the robot's own route: south
+    assert _route_to(p, goal).update(here).point[1] < 0.0  # the robot's own route: south
     target = route.update(here)
     assert target.changed and target.point[1] > 0.0
 
@@ -112,15 +107,12 @@ def test_a_robot_between_two_ways_keeps_the_held_way() -> None:
     p = NavigatorParams(route=RouteParams(segments=ROOM, circles=[(0.0, cy, 0.3)]))
     goal = np.array([2.3, 0.0])
 
-    def fresh_route() -> Route:
-        return _route_to(p, goal)
-
     start, stop = np.array([-1.3, -0.6]), np.array([-0.82, -0.2])
     steps = int(math.dist(start, stop) / 0.05) + 1
-    route = fresh_route()
+    route = _route_to(p, goal)
     for k in range(steps):
         held = route.update(start + (stop - start) * k / steps).point
     assert held[1] < cy and math.dist(stop, held) <= p.route.advance_m
-    assert fresh_route().update(stop).point[1] > cy  # the robot's own route: north
+    assert _route_to(p, goal).update(stop).point[1] > cy  # the robot's own route: north
     target = route.update(stop)
     assert target.point[1] < cy
